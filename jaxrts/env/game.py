@@ -1,0 +1,98 @@
+"""The MicroRTS game as pure functions: `init`, `step`, game over and winner, auto-reset.
+
+`step(params, state, action_p0, action_p1)` is one gym env step: player 0's action is issued,
+then player 1's (decoded on the state that already holds player 0's new assignments, which is
+how self-play gives player 0 priority; a bot's list was chosen by the bot on the pre-issue state
+and is issued after player 0, as in Java's bot env), then one `cycle()`. Each action is either
+`AgentRows` or an `ActionList`; which one is static (part of the pytree structure).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxrts.env import issue as issue_lib
+from jaxrts.env.cycle import cycle
+from jaxrts.env.state import GameParams, GameState, StepInfo
+
+
+def init(params: GameParams) -> GameState:
+    """The map's initial state (Java: the map reloaded from XML, `time = 0`)."""
+    n = params.num_slots
+    cells = params.padded_height * params.padded_width
+    x = params.init_x.astype(jnp.int32)
+    y = params.init_y.astype(jnp.int32)
+    cell = jnp.where(params.init_alive, y * params.padded_width + x, cells)
+    occupancy = jnp.full((cells,), -1, jnp.int16).at[cell].set(
+        jnp.arange(n, dtype=jnp.int16), mode="drop")
+    zeros8 = jnp.zeros((n,), jnp.int8)
+    zeros16 = jnp.zeros((n,), jnp.int16)
+    zeros32 = jnp.zeros((n,), jnp.int32)
+    return GameState(
+        time=jnp.zeros((), jnp.int32),
+        player_resources=params.init_player_resources.astype(jnp.int32),
+        alive=params.init_alive,
+        unit_type=params.init_type.astype(jnp.int8),
+        owner=params.init_owner.astype(jnp.int8),
+        x=params.init_x.astype(jnp.int16),
+        y=params.init_y.astype(jnp.int16),
+        hp=params.init_hp.astype(jnp.int16),
+        resources=params.init_resources.astype(jnp.int32),
+        creation_key=jnp.arange(n, dtype=jnp.int32),
+        next_creation_key=jnp.asarray(n, jnp.int32),
+        busy=jnp.zeros((n,), bool),
+        action_type=zeros8, action_dir=zeros8, action_produce_type=zeros8,
+        action_target_x=zeros16, action_target_y=zeros16,
+        action_start=zeros32, action_duration=zeros32, action_seq=zeros32,
+        next_seq=jnp.zeros((), jnp.int32),
+        occupancy=occupancy)
+
+
+def unit_counts(state: GameState):
+    """Player-owned units per player (resources are never counted; buildings are)."""
+    owner = state.owner.astype(jnp.int32)
+    return jnp.stack([jnp.sum(state.alive & (owner == p)) for p in (0, 1)])
+
+
+def game_over_and_winner(state: GameState):
+    """Java `gameover()` / `winner()`: over unless both players still own units; the winner is
+    the only player with units, -1 for a draw (mutual wipe-out) or a game still running."""
+    counts = unit_counts(state)
+    over = ~((counts[0] > 0) & (counts[1] > 0))
+    winner = jnp.where((counts[0] > 0) & (counts[1] == 0), 0,
+                       jnp.where((counts[1] > 0) & (counts[0] == 0), 1, -1))
+    return over, winner.astype(jnp.int8)
+
+
+def step(params: GameParams, state: GameState, action_p0, action_p1):
+    """One env step: issue player 0, issue player 1, one cycle. Returns `(state, StepInfo)`.
+
+    `terminated` is the game being over after the cycle; `truncated` is the per-map cycle limit
+    (`params.max_cycles`, Java's `max_steps`) reached without it.
+    """
+    trace = issue_lib.IssueTrace.empty(params.num_slots)
+    state, trace = issue_lib.issue(params, state, 0, action_p0, trace)
+    state, trace = issue_lib.issue(params, state, 1, action_p1, trace)
+    state = cycle(params, state)
+    over, winner = game_over_and_winner(state)
+    info = StepInfo(
+        issued_type=trace.issued_type, issued_produce_type=trace.issued_produce_type,
+        issued_target_x=trace.issued_target_x, issued_target_y=trace.issued_target_y,
+        dropped=trace.dropped, invalid=trace.invalid, cancelled=trace.cancelled,
+        game_over=over, winner=winner, terminated=over,
+        truncated=~over & (state.time >= params.max_cycles))
+    return state, info
+
+
+def reset_where(params: GameParams, state: GameState, done) -> GameState:
+    """The map's initial state where `done`, else `state` (game-level reset for batched play)."""
+    fresh = init(params)
+    return jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, state)
+
+
+def step_and_reset(params: GameParams, state: GameState, action_p0, action_p1):
+    """`step`, then reset the game to its map's initial state if it terminated or was truncated.
+    The returned `StepInfo` is the finished step's; the state is the new game's first state."""
+    state, info = step(params, state, action_p0, action_p1)
+    return reset_where(params, state, info.terminated | info.truncated), info

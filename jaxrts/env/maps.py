@@ -1,0 +1,354 @@
+"""MicroRTS map files → static `GameParams`.
+
+`parse_map` reads a map XML the way Java's `PhysicalGameState.fromXML` does (spec §7) into a small
+host-side `MapSpec`, checking everything Java checks and a few things it does not (a unit on a
+blocked cell, values that do not fit the state dtypes; see docs/FIDELITY.md "Maps"). `load_map`
+turns a `MapSpec` into the `GameParams` of `state.py`, optionally padded to a larger grid, and
+`stack_params` stacks maps of one padded size into a batch for `vmap`.
+
+Relative map paths are looked up in the repository's `maps/` folder first, then in the current
+directory, then relative to the repository root (so gym-style `"maps/16x16/…xml"` paths work from
+anywhere).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrts.env.state import GameParams
+from jaxrts.env.units import RESOURCE, TYPE_IDS, TYPE_NAMES, unit_type_table
+
+# The repository's `maps/` folder: the parent of the `jaxrts` package holds it.
+MAPS_DIR = Path(__file__).resolve().parents[2] / "maps"
+
+# gym-microrts' `max_steps` default, the cycle limit of maps that Table 6.1 does not list.
+DEFAULT_MAX_CYCLES = 2000
+
+# Thesis Table 6.1: the cycle limit of each benchmark map, by file stem (spec §10.2).
+MAP_CYCLES: dict[str, int] = {
+    "basesWorkers8x8A": 3000,
+    "FourBasesWorkers8x8": 3000,
+    "NoWhereToRun9x8": 4000,
+    "basesWorkers16x16A": 4000,
+    "TwoBasesBarracks16x16": 4000,
+    "DoubleGame24x24": 5000,
+    "BWDistantResources32x32": 6000,
+    "(4)BloodBath.scmB": 8000,
+    "itsNotSafe": 4000,
+    "basesWorkers24x24A": 5000,
+    "basesWorkers32x32A": 6000,
+    "chambers32x32": 6000,
+}
+
+# The twelve benchmark maps in Table 6.1 order (eight open maps, then four closed ones), as
+# gym-style paths relative to the repository root (the same strings name the sdist's files, except
+# basesWorkers32x32A, which the sdist lacks and `maps/` rebuilds).
+BENCHMARK_MAPS: tuple[str, ...] = (
+    "maps/8x8/basesWorkers8x8A.xml",
+    "maps/8x8/FourBasesWorkers8x8.xml",
+    "maps/NoWhereToRun9x8.xml",
+    "maps/16x16/basesWorkers16x16A.xml",
+    "maps/16x16/TwoBasesBarracks16x16.xml",
+    "maps/DoubleGame24x24.xml",
+    "maps/BWDistantResources32x32.xml",
+    "maps/BroodWar/(4)BloodBath.scmB.xml",
+    "maps/itsNotSafe.xml",
+    "maps/24x24/basesWorkers24x24A.xml",
+    "maps/32x32/basesWorkers32x32A.xml",
+    "maps/chambers32x32.xml",
+)
+OPEN_MAPS = BENCHMARK_MAPS[:8]
+CLOSED_MAPS = BENCHMARK_MAPS[8:]
+
+# Dtype limits of the state (state.py): coordinates and hp int16, resources int32, and the
+# occupancy grid (int16) stores slot indices up to N-1 = H*W-1.
+_INT16_MAX = int(np.iinfo(np.int16).max)
+_INT32_MAX = int(np.iinfo(np.int32).max)
+_MAX_CELLS = _INT16_MAX + 1
+
+# Java's Integer.parseInt / Long.parseLong syntax (no whitespace, no underscores).
+_INT_RE = re.compile(r"[+-]?[0-9]+\Z")
+
+
+class MapError(ValueError):
+    """A map file that cannot be loaded; the message names the file and the problem."""
+
+
+@dataclasses.dataclass(frozen=True)
+class MapUnit:
+    """One `<units>` child: `type` is the type ID (units.TYPE_IDS), `owner` -1 for neutral."""
+
+    id: int
+    type: int
+    owner: int
+    x: int
+    y: int
+    hp: int
+    resources: int
+
+    @property
+    def type_name(self) -> str:
+        return TYPE_NAMES[self.type]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MapSpec:
+    """A parsed map, host-side. `terrain[y, x]` (H, W) int8 digits (0 free, else blocked)."""
+
+    name: str  # file stem, e.g. "basesWorkers8x8A" or "(4)BloodBath.scmB"
+    path: Path
+    width: int
+    height: int
+    terrain: np.ndarray
+    player_resources: tuple[int, int]
+    units: tuple[MapUnit, ...]  # XML order = Java's unit-list order
+
+    @property
+    def num_walls(self) -> int:
+        return int(np.count_nonzero(self.terrain))
+
+
+# ---------------------------------------------------------------------------------------------
+# Parsing
+
+
+def _int_attr(el: ET.Element, attr: str, where: str, fail) -> int:
+    value = el.get(attr)
+    if value is None:
+        fail(f"{where} has no '{attr}' attribute")
+    if not _INT_RE.match(value):
+        fail(f"{where} attribute {attr}={value!r} is not an integer")
+    return int(value)
+
+
+def parse_map(path: str | Path) -> MapSpec:
+    """Parse a MicroRTS map XML (spec §7) into a `MapSpec`; raise `MapError` if it is malformed."""
+    path = Path(path)
+
+    def fail(problem: str):
+        raise MapError(f"map {path}: {problem}")
+
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        fail(f"cannot read the file ({e.strerror or e})")
+    try:
+        root = ET.fromstring(data)
+    except ET.ParseError as e:
+        fail(f"not well-formed XML ({e})")
+
+    # Root: width, height (element name not checked, as in Java).
+    width = _int_attr(root, "width", f"root element <{root.tag}>", fail)
+    height = _int_attr(root, "height", f"root element <{root.tag}>", fail)
+    if width <= 0 or height <= 0:
+        fail(f"width and height must be positive, got width={width} height={height}")
+    if width * height > _MAX_CELLS:
+        fail(f"{width}x{height} = {width * height} cells is more than the {_MAX_CELLS} the "
+             f"int16 occupancy grid can index")
+
+    # Terrain: exactly W*H digits, row-major, top row first.
+    terrain_el = root.find("terrain")
+    if terrain_el is None:
+        fail("no <terrain> element")
+    text = terrain_el.text or ""
+    if len(text) != width * height:
+        fail(f"<terrain> has {len(text)} characters, expected width*height = "
+             f"{width}*{height} = {width * height}")
+    bad = [(i, c) for i, c in enumerate(text) if c not in "0123456789"]
+    if bad:
+        i, c = bad[0]
+        fail(f"<terrain> character {i} (x={i % width}, y={i // width}) is {c!r}, not a digit "
+             f"({len(bad)} non-digit characters in all)")
+    terrain = (np.frombuffer(text.encode("ascii"), np.uint8) - ord("0")).astype(np.int8)
+    terrain = terrain.reshape(height, width)
+
+    # Players: exactly two, IDs 0 then 1 (Java's addPlayer requires ID == index).
+    players_el = root.find("players")
+    if players_el is None:
+        fail("no <players> element")
+    players = list(players_el)
+    if len(players) != 2:
+        fail(f"<players> has {len(players)} children, expected exactly 2 (IDs 0 and 1)")
+    player_resources = []
+    for index, p in enumerate(players):
+        where = f"player {index} <{p.tag}>"
+        pid = _int_attr(p, "ID", where, fail)
+        if pid != index:
+            fail(f"{where} has ID={pid}; player IDs must be 0, 1 in this order")
+        res = _int_attr(p, "resources", where, fail)
+        if res < 0:
+            fail(f"{where} has negative resources={res}")
+        if res > _INT32_MAX:
+            fail(f"{where} resources={res} does not fit int32")
+        player_resources.append(res)
+
+    # Units, in XML order.
+    units_el = root.find("units")
+    if units_el is None:
+        fail("no <units> element")
+    units: list[MapUnit] = []
+    seen_ids: dict[int, int] = {}
+    seen_cells: dict[tuple[int, int], int] = {}
+    for index, u in enumerate(units_el):
+        where = f"unit {index} <{u.tag}>"
+        type_name = u.get("type")
+        if type_name is None:
+            fail(f"{where} has no 'type' attribute (obsolete map format?)")
+        if type_name not in TYPE_IDS:
+            fail(f"{where} has unknown type {type_name!r}; known types: {', '.join(TYPE_NAMES)}")
+        where = f"unit {index} ({type_name})"
+        type_id = TYPE_IDS[type_name]
+        uid = _int_attr(u, "ID", where, fail)
+        owner = _int_attr(u, "player", where, fail)
+        x = _int_attr(u, "x", where, fail)
+        y = _int_attr(u, "y", where, fail)
+        resources = _int_attr(u, "resources", where, fail)
+        hp = _int_attr(u, "hitpoints", where, fail)
+        where = f"unit {index} ({type_name} ID={uid} at x={x}, y={y})"
+        if uid in seen_ids:
+            fail(f"{where}: repeated unit ID {uid} (also unit {seen_ids[uid]})")
+        if owner not in (-1, 0, 1):
+            fail(f"{where}: player={owner}, must be -1 (neutral), 0 or 1")
+        if type_id == RESOURCE and owner != -1:
+            fail(f"{where}: a Resource must have player=-1, got player={owner}")
+        if type_id != RESOURCE and owner == -1:
+            fail(f"{where}: a {type_name} must belong to player 0 or 1, got player=-1")
+        if not (0 <= x < width and 0 <= y < height):
+            fail(f"{where}: outside the {width}x{height} map")
+        if terrain[y, x] != 0:
+            fail(f"{where}: stands on a blocked terrain cell (terrain digit {terrain[y, x]})")
+        if (x, y) in seen_cells:
+            fail(f"{where}: two units on one cell (also unit {seen_cells[(x, y)]})")
+        if resources < 0:
+            fail(f"{where}: negative resources={resources}")
+        if resources > _INT32_MAX:
+            fail(f"{where}: resources={resources} does not fit int32")
+        if hp <= 0:
+            fail(f"{where}: hitpoints={hp}, must be positive")
+        if hp > _INT16_MAX:
+            fail(f"{where}: hitpoints={hp} does not fit int16")
+        seen_ids[uid] = index
+        seen_cells[(x, y)] = index
+        units.append(MapUnit(id=uid, type=type_id, owner=owner, x=x, y=y, hp=hp,
+                             resources=resources))
+
+    name = path.name[:-4] if path.name.lower().endswith(".xml") else path.name
+    return MapSpec(name=name, path=path, width=width, height=height, terrain=terrain,
+                   player_resources=(player_resources[0], player_resources[1]),
+                   units=tuple(units))
+
+
+# ---------------------------------------------------------------------------------------------
+# GameParams
+
+
+def resolve_map_path(path: str | Path) -> Path:
+    """An absolute path as is; a relative one against `MAPS_DIR`, then the CWD, then the repo root."""
+    path = Path(path)
+    if path.is_absolute():
+        return path
+    candidates = [MAPS_DIR / path, Path.cwd() / path, MAPS_DIR.parent / path]
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    tried = ", ".join(str(c) for c in dict.fromkeys(candidates))
+    raise MapError(f"map {path}: file not found (tried {tried})")
+
+
+def map_max_cycles(name: str) -> int:
+    """Table 6.1's cycle limit of a benchmark map (by file stem), else `DEFAULT_MAX_CYCLES`."""
+    return MAP_CYCLES.get(name, DEFAULT_MAX_CYCLES)
+
+
+def params_from_spec(spec: MapSpec, utt_version: int = 1,
+                     pad_to: tuple[int, int] | None = None,
+                     max_cycles: int | None = None) -> GameParams:
+    """`GameParams` of a parsed map; see `load_map`."""
+    H, W = spec.height, spec.width
+    if pad_to is None:
+        Hp, Wp = H, W
+    else:
+        Hp, Wp = (int(v) for v in pad_to)
+        if Hp < H or Wp < W:
+            raise MapError(f"map {spec.path}: pad_to=(Hp, Wp)=({Hp}, {Wp}) is smaller than the "
+                           f"map's (height, width)=({H}, {W})")
+        if Hp * Wp > _MAX_CELLS:
+            raise MapError(f"map {spec.path}: pad_to=({Hp}, {Wp}) has {Hp * Wp} cells, more than "
+                           f"the {_MAX_CELLS} the int16 occupancy grid can index")
+    if max_cycles is None:
+        max_cycles = map_max_cycles(spec.name)
+    if not 0 < int(max_cycles) <= _INT32_MAX:
+        raise MapError(f"map {spec.path}: max_cycles={max_cycles} must be a positive int32")
+
+    terrain = np.ones((Hp, Wp), np.int8)
+    terrain[:H, :W] = spec.terrain
+
+    N = Hp * Wp
+    n = len(spec.units)
+    alive = np.zeros(N, np.bool_)
+    utype = np.zeros(N, np.int8)
+    owner = np.full(N, -1, np.int8)
+    x = np.zeros(N, np.int16)
+    y = np.zeros(N, np.int16)
+    hp = np.zeros(N, np.int16)
+    res = np.zeros(N, np.int32)
+    alive[:n] = True
+    for i, u in enumerate(spec.units):
+        utype[i], owner[i], x[i], y[i], hp[i], res[i] = u.type, u.owner, u.x, u.y, u.hp, u.resources
+
+    return GameParams(
+        width=jnp.asarray(W, jnp.int32),
+        height=jnp.asarray(H, jnp.int32),
+        terrain=jnp.asarray(terrain),
+        utt=unit_type_table(utt_version),
+        init_alive=jnp.asarray(alive),
+        init_type=jnp.asarray(utype),
+        init_owner=jnp.asarray(owner),
+        init_x=jnp.asarray(x),
+        init_y=jnp.asarray(y),
+        init_hp=jnp.asarray(hp),
+        init_resources=jnp.asarray(res),
+        init_player_resources=jnp.asarray(np.array(spec.player_resources, np.int32)),
+        max_cycles=jnp.asarray(int(max_cycles), jnp.int32),
+    )
+
+
+def load_map(path: str | Path, utt_version: int = 1, pad_to: tuple[int, int] | None = None,
+             max_cycles: int | None = None) -> GameParams:
+    """Load a map XML into static `GameParams`.
+
+    - `path`: absolute, or relative (looked up as in `resolve_map_path`).
+    - `utt_version`: 1 (gym-microrts 0.6.0, default) or 2 (competition table).
+    - `pad_to=(Hp, Wp)`: grid size to pad to (bottom/right; padding cells are terrain 1, blocked).
+      `width`/`height` stay the map's own, units keep their coordinates.
+    - `max_cycles`: the truncation limit; default Table 6.1's value for the map's file stem,
+      else `DEFAULT_MAX_CYCLES` (2000, gym's `max_steps`).
+
+    The map's units fill the first slots in XML order; the other `Hp*Wp - len(units)` slots are
+    empty (alive False, type 0, owner -1, x y hp resources 0).
+    """
+    spec = parse_map(resolve_map_path(path))
+    return params_from_spec(spec, utt_version=utt_version, pad_to=pad_to, max_cycles=max_cycles)
+
+
+def stack_params(params: Sequence[GameParams]) -> GameParams:
+    """Stack maps of one padded size along a new leading axis (a batch of maps for `vmap`)."""
+    params = list(params)
+    if not params:
+        raise ValueError("stack_params: no GameParams given")
+    shapes = [(tuple(p.terrain.shape), p.num_slots) for p in params]
+    structures = [jax.tree.structure(p) for p in params]
+    leaf_shapes = [tuple(np.shape(leaf) for leaf in jax.tree.leaves(p)) for p in params]
+    if any(s != structures[0] for s in structures) or any(s != leaf_shapes[0] for s in leaf_shapes):
+        listing = ", ".join(f"#{i}: terrain {t} with {n} slots" for i, (t, n) in enumerate(shapes))
+        raise ValueError(f"stack_params: all maps must have one padded size (use load_map's "
+                         f"pad_to); got {listing}")
+    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *params)

@@ -1,0 +1,175 @@
+"""The per-action rules of MicroRTS 0.6.0, vectorised over any number of (unit, action) pairs.
+
+Each function takes `UnitAction`-like arrays (`Act`) and the acting slots and answers one of
+Java's questions: where is the unit at a cell (`unit_at`), is the cell free (`is_free`), how long
+does the action take (`eta`, Java `UnitAction.ETA`), what does it reserve (`reserved_position`,
+`reserved_cost`, Java `UnitAction.resourceUsage`) and is it legal now (`is_legal`, Java
+`Unit.canExecuteAction` over `getUnitActions`). Nothing here changes the state.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from flax import struct
+
+from jaxrts.env.state import (ATTACK, ATTACK_WINDOW, DIR_DX, DIR_DY, HARVEST, MOVE, NONE,
+                              NUM_ACTION_TYPES, NUM_DIRS, PRODUCE, RETURN, AgentRows, GameParams,
+                              GameState)
+from jaxrts.env.units import NUM_TYPES
+
+_DX = jnp.array(DIR_DX, jnp.int32)
+_DY = jnp.array(DIR_DY, jnp.int32)
+
+
+@struct.dataclass
+class Act:
+    """A decoded `UnitAction`: type, direction (MOVE/HARVEST/RETURN/PRODUCE), produced type,
+    absolute attack target, and the NONE duration (`parameter` in Java)."""
+
+    action_type: jnp.ndarray
+    direction: jnp.ndarray
+    produce_type: jnp.ndarray
+    target_x: jnp.ndarray
+    target_y: jnp.ndarray
+    duration: jnp.ndarray
+
+
+def none_act(duration, like: Act) -> Act:
+    """`new UnitAction(TYPE_NONE, duration)`, broadcast to the shape of `like`."""
+    z = jnp.zeros_like(like.action_type)
+    return Act(action_type=z + NONE, direction=z, produce_type=z, target_x=z, target_y=z,
+               duration=z + duration)
+
+
+def select_act(cond, a: Act, b: Act) -> Act:
+    return Act(*(jnp.where(cond, x, y) for x, y in zip(
+        (a.action_type, a.direction, a.produce_type, a.target_x, a.target_y, a.duration),
+        (b.action_type, b.direction, b.produce_type, b.target_x, b.target_y, b.duration))))
+
+
+def on_board(params: GameParams, x, y):
+    return (x >= 0) & (x < params.width) & (y >= 0) & (y < params.height)
+
+
+def flat_cell(params: GameParams, x, y):
+    """Index into the flattened padded grid, or the out-of-range `Hp*Wp` off the true board (so a
+    scatter with `mode="drop"` ignores it and a gather with `mode="fill"` returns the fill)."""
+    size = params.padded_height * params.padded_width
+    return jnp.where(on_board(params, x, y), y * params.padded_width + x, size)
+
+
+def unit_at(params: GameParams, state: GameState, x, y):
+    """Java `pgs.getUnitAt(x, y)`: the slot standing on the cell, or -1 (also off the board)."""
+    return state.occupancy.at[flat_cell(params, x, y)].get(mode="fill", fill_value=-1
+                                                           ).astype(jnp.int32)
+
+
+def is_free(params: GameParams, state: GameState, x, y):
+    """Java `PhysicalGameState.free(x, y)` on the gym path: on the board, terrain 0, no unit."""
+    terrain = params.terrain.reshape(-1).at[flat_cell(params, x, y)].get(mode="fill",
+                                                                         fill_value=1)
+    return on_board(params, x, y) & (terrain == 0) & (unit_at(params, state, x, y) < 0)
+
+
+def neighbour(x, y, direction):
+    d = jnp.clip(direction, 0, NUM_DIRS - 1)
+    return x + _DX[d], y + _DY[d]
+
+
+def eta(params: GameParams, unit_type, act: Act):
+    """Java `UnitAction.ETA(unit)`. RETURN lasts the unit's moveTime (C15); PRODUCE the produced
+    type's produceTime; NONE its parameter (possibly -1)."""
+    utt = params.utt
+    ptype = jnp.clip(act.produce_type, 0, NUM_TYPES - 1)
+    t = act.action_type
+    return jnp.select(
+        [t == MOVE, t == HARVEST, t == RETURN, t == PRODUCE, t == ATTACK],
+        [utt.move_time[unit_type], utt.harvest_time[unit_type], utt.move_time[unit_type],
+         utt.produce_time[ptype], utt.attack_time[unit_type]],
+        act.duration).astype(jnp.int32)
+
+
+def reserved_position(params: GameParams, x, y, act: Act):
+    """Java `resourceUsage` positions: MOVE and PRODUCE reserve the raw index `x + y*W + off(dir)`
+    with no bounds handling, so it wraps at the true left/right edges (C8). Returned shifted by
+    `+W` so it is non-negative (range `[0, W*H + 2W)`); -1 when nothing is reserved."""
+    w = params.width
+    off = jnp.array([0, 1, 0, -1], jnp.int32)[jnp.clip(act.direction, 0, 3)] + w * jnp.array(
+        [-1, 0, 1, 0], jnp.int32)[jnp.clip(act.direction, 0, 3)]
+    reserves = ((act.action_type == MOVE) | (act.action_type == PRODUCE)) & (
+        act.direction >= 0) & (act.direction < NUM_DIRS)
+    return jnp.where(reserves, x + y * w + off + w, -1).astype(jnp.int32)
+
+
+def reserved_cost(params: GameParams, act: Act):
+    """Java `resourceUsage` cost: a PRODUCE reserves the produced type's cost for its player."""
+    ptype = jnp.clip(act.produce_type, 0, NUM_TYPES - 1)
+    return jnp.where(act.action_type == PRODUCE, params.utt.cost[ptype], 0).astype(jnp.int32)
+
+
+def reservation_bitmap_size(params: GameParams) -> int:
+    """Static size covering every shifted reserved position of any true size within the padding."""
+    return (params.padded_height + 2) * params.padded_width + 1
+
+
+def is_legal(params: GameParams, state: GameState, slot, act: Act):
+    """Java `Unit.canExecuteAction`: is `act` in `getUnitActions(gs)` for the unit in `slot`, judged
+    on the current board with pending reservations ignored (spec §4.4)."""
+    utt = params.utt
+    ut = state.unit_type[slot].astype(jnp.int32)
+    player = state.owner[slot].astype(jnp.int32)
+    ux = state.x[slot].astype(jnp.int32)
+    uy = state.y[slot].astype(jnp.int32)
+    carried = state.resources[slot]
+    t = act.action_type
+    dir_ok = (act.direction >= 0) & (act.direction < NUM_DIRS)
+    nx, ny = neighbour(ux, uy, act.direction)
+    nb = unit_at(params, state, nx, ny)
+    nb_type = state.unit_type[jnp.maximum(nb, 0)].astype(jnp.int32)
+    nb_owner = state.owner[jnp.maximum(nb, 0)].astype(jnp.int32)
+    free = dir_ok & is_free(params, state, nx, ny)
+
+    move_ok = utt.can_move[ut] & free
+    harvest_ok = (utt.can_harvest[ut] & (carried == 0) & dir_ok & (nb >= 0)
+                  & utt.is_resource[nb_type])
+    return_ok = (utt.can_harvest[ut] & (carried > 0) & dir_ok & (nb >= 0)
+                 & utt.is_stockpile[nb_type] & (nb_owner == player))
+    ptype_ok = (act.produce_type >= 0) & (act.produce_type < NUM_TYPES)
+    ptype = jnp.clip(act.produce_type, 0, NUM_TYPES - 1)
+    produce_ok = (ptype_ok & utt.produces[ut, ptype]
+                  & (state.player_resources[jnp.clip(player, 0, 1)] >= utt.cost[ptype]) & free)
+    victim = unit_at(params, state, act.target_x, act.target_y)
+    v_owner = state.owner[jnp.maximum(victim, 0)].astype(jnp.int32)
+    dx = act.target_x - ux
+    dy = act.target_y - uy
+    r = utt.attack_range[ut]
+    # Range 1 lists the 4 orthogonal neighbours; range > 1 the Euclidean disk. Both are the disk
+    # dx^2 + dy^2 <= r^2 once the unit's own cell is excluded by the ownership test.
+    in_range = (jnp.abs(dx) <= r) & (jnp.abs(dy) <= r) & (dx * dx + dy * dy <= r * r)
+    attack_ok = (utt.can_attack[ut] & (victim >= 0) & (v_owner >= 0) & (v_owner != player)
+                 & in_range)
+    return jnp.select([t == NONE, t == MOVE, t == HARVEST, t == RETURN, t == PRODUCE, t == ATTACK],
+                      [jnp.ones_like(move_ok), move_ok, harvest_ok, return_ok, produce_ok,
+                       attack_ok], False)
+
+
+def decode_rows(params: GameParams, state: GameState, action: AgentRows, slot) -> Act:
+    """Java `UnitAction.fromActionArrayWithOffset` for the row at each slot's cell (spec §4.6).
+    Out-of-range components (which Java's gym masks never produce) decode to actions that are
+    never legal, so nothing crashes inside a jit; `check_rows` rejects them on the host."""
+    ux = state.x[slot].astype(jnp.int32)
+    uy = state.y[slot].astype(jnp.int32)
+    cell = jnp.clip(uy * params.padded_width + ux, 0, action.rows.shape[0] - 1)
+    row = action.rows[cell].astype(jnp.int32)
+    t = row[..., 0]
+    direction = jnp.select([t == MOVE, t == HARVEST, t == RETURN, t == PRODUCE],
+                           [row[..., 1], row[..., 2], row[..., 3], row[..., 4]], 0)
+    k = row[..., 6]
+    k_ok = (k >= 0) & (k < ATTACK_WINDOW * ATTACK_WINDOW)
+    tx = jnp.where(k_ok, ux + k % ATTACK_WINDOW - ATTACK_WINDOW // 2, -(1 << 20))
+    ty = jnp.where(k_ok, uy + k // ATTACK_WINDOW - ATTACK_WINDOW // 2, -(1 << 20))
+    type_ok = (t >= 0) & (t < NUM_ACTION_TYPES)
+    return Act(action_type=jnp.where(type_ok, t, NONE),
+               direction=jnp.where(type_ok, direction, 0),
+               produce_type=row[..., 5], target_x=tx, target_y=ty,
+               duration=jnp.full_like(t, -1))
