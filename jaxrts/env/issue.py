@@ -102,6 +102,41 @@ def _store(params: GameParams, state: GameState, slot, act: Act, seq, do) -> Gam
         action_seq=put(state.action_seq, seq))
 
 
+def _store_all(params: GameParams, state: GameState, act: Act, seq, do) -> GameState:
+    """`_store` for every slot at once (`act`, `seq`, `do` of shape (N,)): dense selects, no
+    scatter, because the index set is all slots."""
+    dur = rules.eta(params, state.unit_type.astype(jnp.int32), act)
+
+    def put(arr, value):
+        return jnp.where(do, jnp.asarray(value).astype(arr.dtype), arr)
+
+    return state.replace(
+        busy=state.busy | do,
+        action_type=put(state.action_type, act.action_type),
+        action_dir=put(state.action_dir, act.direction),
+        action_produce_type=put(state.action_produce_type, act.produce_type),
+        action_target_x=put(state.action_target_x, act.target_x),
+        action_target_y=put(state.action_target_y, act.target_y),
+        action_start=put(state.action_start, state.time),
+        action_duration=put(state.action_duration, dur),
+        action_seq=put(state.action_seq, seq))
+
+
+def _record_all(trace: IssueTrace, act: Act, do) -> IssueTrace:
+    """`_record` for every slot at once (dense selects)."""
+    return trace.replace(
+        issued_type=jnp.where(do, act.action_type.astype(jnp.int8), trace.issued_type),
+        issued_produce_type=jnp.where(
+            do, jnp.where(act.action_type == 4, act.produce_type, -1).astype(jnp.int8),
+            trace.issued_produce_type),
+        issued_target_x=jnp.where(
+            do, jnp.where(act.action_type == 5, act.target_x, -1).astype(jnp.int16),
+            trace.issued_target_x),
+        issued_target_y=jnp.where(
+            do, jnp.where(act.action_type == 5, act.target_y, -1).astype(jnp.int16),
+            trace.issued_target_y))
+
+
 def _record(trace: IssueTrace, slot, act: Act, n, do) -> IssueTrace:
     idx = jnp.where(do, slot, n)
     return trace.replace(
@@ -125,14 +160,47 @@ def idle_units_in_cell_order(params: GameParams, state: GameState, player):
     return jnp.where(jnp.arange(occ.shape[0]) < mine.sum(), occ[cells], n), mine.sum()
 
 
-def issue_agent_rows(params: GameParams, state: GameState, player, action: AgentRows,
-                     trace: IssueTrace):
+@struct.dataclass
+class DecodedRows:
+    """Every slot's GridNet row decoded and judged once per step (both players at once): the
+    decoded action, its legality on the pre-issue board, the action it becomes after
+    `issueSafe`'s validity test, and its reservation. Legality depends only on the board, which
+    issuing does not change, so player 1's rows can be judged before player 0 is issued."""
+
+    act: Act
+    legal: jnp.ndarray
+    final: Act
+    position: jnp.ndarray
+    cost: jnp.ndarray
+
+
+def decode_agent_rows(params: GameParams, state: GameState, rows_p0, rows_p1) -> DecodedRows:
+    """Decode each slot's row from its owner's `(Hp*Wp, 7)` row array (spec §4.6) and test it."""
+    units = rules.Units.all_slots(state)
+    cell = jnp.clip(units.y * params.padded_width + units.x, 0, rows_p0.shape[0] - 1)
+    both = jnp.stack([rows_p0, rows_p1])
+    row = both[jnp.clip(units.owner, 0, 1), cell]
+    # The barriers materialise each stage once; without them XLA re-computes the decoded rows
+    # inside every consumer fusion, which made the decode several times slower on CPU.
+    act = jax.lax.optimization_barrier(rules.decode_row(row, units.x, units.y))
+    legal = jax.lax.optimization_barrier(rules.is_legal_units(
+        params, rules.board_codes(params, state), state.player_resources, units, act))
+    final = rules.select_act(legal, act, rules.none_act(rules.eta(params, units.unit_type, act),
+                                                         act))
+    position = rules.reserved_position(params, units.x, units.y, act)
+    return jax.lax.optimization_barrier(DecodedRows(
+        act=act, legal=legal, final=final, position=position,
+        cost=rules.reserved_cost(params, act)))
+
+
+def issue_decoded_rows(params: GameParams, state: GameState, player, decoded: DecodedRows,
+                       trace: IssueTrace):
     """Java `JNIAI.getAction` + `issueSafe` for GridNet rows (spec §5.1–5.5).
 
     The decoder walks the player's idle units in cell order; each row's reservation (valid or
     not: phantom reservations, C8) is tested against the accumulator of all pending reservations
-    plus the rows accepted so far, with Java's asymmetric cost test (C9). Accepted rows are then
-    validated on the pre-issue board (NONE(ETA) if illegal) and stored in cell order.
+    plus the rows accepted so far, with Java's asymmetric cost test (C9). Accepted rows become
+    their validated action (NONE(ETA) if illegal) and are stored in cell order.
 
     `issue`'s conflict rule never fires for decoded rows: an accepted position is in no pending
     reservation, and an accepted cost passed `cost + acc <= R` against an accumulator that already
@@ -140,12 +208,8 @@ def issue_agent_rows(params: GameParams, state: GameState, player, action: Agent
     """
     n = params.num_slots
     order, count = idle_units_in_cell_order(params, state, player)
-    slots = jnp.arange(n)
-    act = rules.decode_rows(params, state, action, slots)
-    pos = rules.reserved_position(params, state.x.astype(jnp.int32), state.y.astype(jnp.int32),
-                                  act)
-    cost = rules.reserved_cost(params, act)
-    cost2 = jnp.zeros((n, 2), jnp.int32).at[slots, jnp.clip(state.owner, 0, 1)].set(cost)
+    pos = decoded.position
+    cost2 = jnp.where(jnp.arange(2) == player, decoded.cost[:, None], 0)
     bitmap, acc_cost = pending_reservations(params, state)
     size = bitmap.shape[0]
 
@@ -163,23 +227,25 @@ def issue_agent_rows(params: GameParams, state: GameState, player, action: Agent
     _, _, _, accepted = jax.lax.while_loop(
         lambda c: c[0] < count, body, (0, bitmap, acc_cost, jnp.zeros((n,), bool)))
 
-    legal = rules.is_legal(params, state, slots, act)
-    final = rules.select_act(legal, act, rules.none_act(rules.eta(
-        params, state.unit_type.astype(jnp.int32), act), act))
-    # Insertion order is the cell order: rank each accepted slot by its position in `order`.
-    rank = jnp.zeros((n + 1,), jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))[:n]
-    accepted_in_order = accepted[jnp.clip(order, 0, n - 1)] & (jnp.arange(n) < count)
-    seq_of_rank = jnp.cumsum(accepted_in_order) - 1
-    seq = state.next_seq + seq_of_rank[rank]
-    state = _store(params, state, slots, final, seq, accepted)
-    state = state.replace(next_seq=state.next_seq + accepted.sum().astype(jnp.int32))
-    idle = jnp.zeros((n,), bool).at[order].set(True, mode="drop")
+    # Insertion order is the cell order: the cell index itself orders this issue's assignments,
+    # and `next_seq` then jumps past every cell so later issues come after them.
+    cell = state.y.astype(jnp.int32) * params.padded_width + state.x.astype(jnp.int32)
+    idle = state.alive & (state.owner == player) & ~state.busy
     dropped = idle & ~accepted
-    trace = _record(trace, slots, final, n, accepted)
-    trace = _record(trace, slots, rules.none_act(1, act), n, dropped)
+    trace = _record_all(trace, decoded.final, accepted)
+    trace = _record_all(trace, rules.none_act(1, decoded.act), dropped)
     trace = trace.replace(dropped=trace.dropped | dropped,
-                          invalid=trace.invalid | (accepted & ~legal))
+                          invalid=trace.invalid | (accepted & ~decoded.legal))
+    state = _store_all(params, state, decoded.final, state.next_seq + cell, accepted)
+    state = state.replace(next_seq=state.next_seq + state.occupancy.shape[0])
     return state, trace
+
+
+def issue_agent_rows(params: GameParams, state: GameState, player, action: AgentRows,
+                     trace: IssueTrace):
+    """`issue_decoded_rows` for one player's `AgentRows`."""
+    decoded = decode_agent_rows(params, state, action.rows, action.rows)
+    return issue_decoded_rows(params, state, player, decoded, trace)
 
 
 def issue_action_list(params: GameParams, state: GameState, player, action: ActionList,

@@ -41,6 +41,24 @@ def none_act(duration, like: Act) -> Act:
                duration=z + duration)
 
 
+def by_type(table, index):
+    """`table[index]` for a small per-type table, as a chain of selects. XLA:CPU runs a gather
+    element by element, and a step does dozens of these lookups per unit, so a handful of
+    vectorised selects is several times faster. Out-of-range indices give 0."""
+    table = jnp.asarray(table)
+    out = jnp.zeros(jnp.shape(index), table.dtype)
+    for k in range(table.shape[-1]):
+        out = jnp.where(index == k, table[..., k], out)
+    return out
+
+
+def produces_type(params: GameParams, producer, product):
+    """`produces[producer, product]` through a per-producer bitmask (one select chain)."""
+    bits = jnp.sum(params.utt.produces.astype(jnp.int32)
+                   << jnp.arange(NUM_TYPES, dtype=jnp.int32), axis=-1)
+    return ((by_type(bits, producer) >> jnp.clip(product, 0, NUM_TYPES - 1)) & 1) == 1
+
+
 def select_act(cond, a: Act, b: Act) -> Act:
     return Act(*(jnp.where(cond, x, y) for x, y in zip(
         (a.action_type, a.direction, a.produce_type, a.target_x, a.target_y, a.duration),
@@ -84,8 +102,9 @@ def eta(params: GameParams, unit_type, act: Act):
     t = act.action_type
     return jnp.select(
         [t == MOVE, t == HARVEST, t == RETURN, t == PRODUCE, t == ATTACK],
-        [utt.move_time[unit_type], utt.harvest_time[unit_type], utt.move_time[unit_type],
-         utt.produce_time[ptype], utt.attack_time[unit_type]],
+        [by_type(utt.move_time, unit_type), by_type(utt.harvest_time, unit_type),
+         by_type(utt.move_time, unit_type), by_type(utt.produce_time, ptype),
+         by_type(utt.attack_time, unit_type)],
         act.duration).astype(jnp.int32)
 
 
@@ -104,7 +123,7 @@ def reserved_position(params: GameParams, x, y, act: Act):
 def reserved_cost(params: GameParams, act: Act):
     """Java `resourceUsage` cost: a PRODUCE reserves the produced type's cost for its player."""
     ptype = jnp.clip(act.produce_type, 0, NUM_TYPES - 1)
-    return jnp.where(act.action_type == PRODUCE, params.utt.cost[ptype], 0).astype(jnp.int32)
+    return jnp.where(act.action_type == PRODUCE, by_type(params.utt.cost, ptype), 0).astype(jnp.int32)
 
 
 def reservation_bitmap_size(params: GameParams) -> int:
@@ -112,55 +131,132 @@ def reservation_bitmap_size(params: GameParams) -> int:
     return (params.padded_height + 2) * params.padded_width + 1
 
 
-def is_legal(params: GameParams, state: GameState, slot, act: Act):
-    """Java `Unit.canExecuteAction`: is `act` in `getUnitActions(gs)` for the unit in `slot`, judged
-    on the current board with pending reservations ignored (spec §4.4)."""
+@struct.dataclass
+class Units:
+    """The fields of the acting units that the legality test reads, one entry per action."""
+
+    unit_type: jnp.ndarray
+    owner: jnp.ndarray
+    x: jnp.ndarray
+    y: jnp.ndarray
+    resources: jnp.ndarray
+
+    @staticmethod
+    def of_slots(state: GameState, slot) -> "Units":
+        return Units(unit_type=state.unit_type[slot].astype(jnp.int32),
+                     owner=state.owner[slot].astype(jnp.int32),
+                     x=state.x[slot].astype(jnp.int32), y=state.y[slot].astype(jnp.int32),
+                     resources=state.resources[slot])
+
+    @staticmethod
+    def all_slots(state: GameState) -> "Units":
+        """Every slot, without a gather (an identity gather is not free inside vmap)."""
+        return Units(unit_type=state.unit_type.astype(jnp.int32),
+                     owner=state.owner.astype(jnp.int32), x=state.x.astype(jnp.int32),
+                     y=state.y.astype(jnp.int32), resources=state.resources)
+
+
+BLOCKED, EMPTY = -2, -1
+
+
+def board_codes(params: GameParams, state: GameState):
+    """Each padded cell as one int: BLOCKED (terrain != 0, padding), EMPTY, or
+    `4*type + owner + 1` for the unit on it, so one lookup answers "free?", "whose?" and "what?"."""
+    occ = state.occupancy.astype(jnp.int32)
+    safe = jnp.maximum(occ, 0)
+    unit = 4 * state.unit_type[safe].astype(jnp.int32) + state.owner[safe].astype(jnp.int32) + 1
+    code = jnp.where(occ >= 0, unit, EMPTY)
+    return jnp.where(params.terrain.reshape(-1) != 0, BLOCKED, code)
+
+
+def code_at(params: GameParams, codes, x, y):
+    """The board code at (x, y); BLOCKED off the true board."""
+    return codes.at[flat_cell(params, x, y)].get(mode="fill", fill_value=BLOCKED)
+
+
+def is_legal_units(params: GameParams, codes, resources, units: Units, act: Act):
+    """Java `Unit.canExecuteAction`: is `act` in `getUnitActions(gs)` for each unit, judged on the
+    current board (`codes` from `board_codes`) with pending reservations ignored (spec §4.4).
+    `resources` is the players' current resources (2,)."""
     utt = params.utt
-    ut = state.unit_type[slot].astype(jnp.int32)
-    player = state.owner[slot].astype(jnp.int32)
-    ux = state.x[slot].astype(jnp.int32)
-    uy = state.y[slot].astype(jnp.int32)
-    carried = state.resources[slot]
+    ut = units.unit_type
+    player = units.owner
     t = act.action_type
     dir_ok = (act.direction >= 0) & (act.direction < NUM_DIRS)
-    nx, ny = neighbour(ux, uy, act.direction)
-    nb = unit_at(params, state, nx, ny)
-    nb_type = state.unit_type[jnp.maximum(nb, 0)].astype(jnp.int32)
-    nb_owner = state.owner[jnp.maximum(nb, 0)].astype(jnp.int32)
-    free = dir_ok & is_free(params, state, nx, ny)
+    nx, ny = neighbour(units.x, units.y, act.direction)
+    nb = code_at(params, codes, nx, ny)
+    nb_type = jnp.maximum(nb, 0) // 4
+    nb_owner = jnp.maximum(nb, 0) % 4 - 1
+    free = dir_ok & (nb == EMPTY)
+    occupied = dir_ok & (nb >= 0)
 
-    move_ok = utt.can_move[ut] & free
-    harvest_ok = (utt.can_harvest[ut] & (carried == 0) & dir_ok & (nb >= 0)
-                  & utt.is_resource[nb_type])
-    return_ok = (utt.can_harvest[ut] & (carried > 0) & dir_ok & (nb >= 0)
-                 & utt.is_stockpile[nb_type] & (nb_owner == player))
+    move_ok = by_type(utt.can_move, ut) & free
+    harvest_ok = (by_type(utt.can_harvest, ut) & (units.resources == 0) & occupied
+                  & by_type(utt.is_resource, nb_type))
+    return_ok = (by_type(utt.can_harvest, ut) & (units.resources > 0) & occupied
+                 & by_type(utt.is_stockpile, nb_type) & (nb_owner == player))
     ptype_ok = (act.produce_type >= 0) & (act.produce_type < NUM_TYPES)
     ptype = jnp.clip(act.produce_type, 0, NUM_TYPES - 1)
-    produce_ok = (ptype_ok & utt.produces[ut, ptype]
-                  & (state.player_resources[jnp.clip(player, 0, 1)] >= utt.cost[ptype]) & free)
-    victim = unit_at(params, state, act.target_x, act.target_y)
-    v_owner = state.owner[jnp.maximum(victim, 0)].astype(jnp.int32)
-    dx = act.target_x - ux
-    dy = act.target_y - uy
-    r = utt.attack_range[ut]
+    produce_ok = (ptype_ok & produces_type(params, ut, ptype)
+                  & (resources[jnp.clip(player, 0, 1)] >= by_type(utt.cost, ptype)) & free)
+    victim = code_at(params, codes, act.target_x, act.target_y)
+    v_owner = jnp.maximum(victim, 0) % 4 - 1
+    dx = act.target_x - units.x
+    dy = act.target_y - units.y
+    r = by_type(utt.attack_range, ut)
     # Range 1 lists the 4 orthogonal neighbours; range > 1 the Euclidean disk. Both are the disk
     # dx^2 + dy^2 <= r^2 once the unit's own cell is excluded by the ownership test.
     in_range = (jnp.abs(dx) <= r) & (jnp.abs(dy) <= r) & (dx * dx + dy * dy <= r * r)
-    attack_ok = (utt.can_attack[ut] & (victim >= 0) & (v_owner >= 0) & (v_owner != player)
+    attack_ok = (by_type(utt.can_attack, ut) & (victim >= 0) & (v_owner >= 0) & (v_owner != player)
                  & in_range)
     return jnp.select([t == NONE, t == MOVE, t == HARVEST, t == RETURN, t == PRODUCE, t == ATTACK],
                       [jnp.ones_like(move_ok), move_ok, harvest_ok, return_ok, produce_ok,
                        attack_ok], False)
 
 
-def decode_rows(params: GameParams, state: GameState, action: AgentRows, slot) -> Act:
-    """Java `UnitAction.fromActionArrayWithOffset` for the row at each slot's cell (spec §4.6).
-    Out-of-range components (which Java's gym masks never produce) decode to actions that are
-    never legal, so nothing crashes inside a jit; `check_rows` rejects them on the host."""
-    ux = state.x[slot].astype(jnp.int32)
-    uy = state.y[slot].astype(jnp.int32)
-    cell = jnp.clip(uy * params.padded_width + ux, 0, action.rows.shape[0] - 1)
-    row = action.rows[cell].astype(jnp.int32)
+def is_legal(params: GameParams, state: GameState, slot, act: Act):
+    """`is_legal_units` for the units in `slot` (any shape) on the state's current board."""
+    return is_legal_units(params, board_codes(params, state), state.player_resources,
+                          Units.of_slots(state, slot), act)
+
+
+ROW_HIGH = (NUM_ACTION_TYPES, NUM_DIRS, NUM_DIRS, NUM_DIRS, NUM_DIRS, NUM_TYPES,
+            ATTACK_WINDOW * ATTACK_WINDOW)
+ROW_FIELDS = ("type", "move_dir", "harvest_dir", "return_dir", "produce_dir", "produce_type",
+              "attack_idx")
+
+
+def check_rows(rows, params: GameParams | None = None, name: str = "rows"):
+    """Host-side check of GridNet rows: shape `(cells, 7)` and every component in range. Raises a
+    ValueError naming the first bad cell and component; inside a jit nothing is checked (see
+    `decode_row`)."""
+    import numpy as np
+
+    rows = np.asarray(rows)
+    cells = None if params is None else params.padded_height * params.padded_width
+    if rows.ndim < 2 or rows.shape[-1] != len(ROW_FIELDS) or (
+            cells is not None and rows.shape[-2] != cells):
+        want = f"(..., {cells if cells is not None else 'cells'}, {len(ROW_FIELDS)})"
+        raise ValueError(f"{name}: expected shape {want}, got {rows.shape}")
+    if not np.issubdtype(rows.dtype, np.integer):
+        raise ValueError(f"{name}: expected integer action components, got dtype {rows.dtype}")
+    high = np.array(ROW_HIGH)
+    bad = (rows < 0) | (rows >= high)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        comp = idx[-1]
+        raise ValueError(
+            f"{name}: cell {idx[-2]}{' of batch index ' + str(idx[:-2]) if idx[:-2] else ''}: "
+            f"{ROW_FIELDS[comp]} = {int(rows[idx])} is out of range [0, {ROW_HIGH[comp]})")
+    return rows
+
+
+def decode_row(row, ux, uy) -> Act:
+    """Java `UnitAction.fromActionArrayWithOffset` for GridNet rows `(..., 7)` of units at
+    (ux, uy) (spec §4.6). Out-of-range components (which Java's gym masks never produce) decode
+    to actions that are never legal, so nothing crashes inside a jit; `check_rows` rejects them
+    on the host."""
+    row = row.astype(jnp.int32)
     t = row[..., 0]
     direction = jnp.select([t == MOVE, t == HARVEST, t == RETURN, t == PRODUCE],
                            [row[..., 1], row[..., 2], row[..., 3], row[..., 4]], 0)

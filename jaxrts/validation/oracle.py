@@ -573,7 +573,7 @@ def canonical_to_jax_state(canon: dict, params):
         action_target_y=jnp.asarray(a_ty), action_start=jnp.asarray(a_start),
         action_duration=jnp.asarray(a_dur), action_seq=jnp.asarray(a_seq),
         next_seq=jnp.asarray(len(canon["assignment_order"]), jnp.int32),
-        occupancy=jnp.asarray(occ))
+        occupancy=jnp.asarray(occ.reshape(-1)))
 
 
 def _build_java_state(J, state, params, utt):
@@ -640,14 +640,15 @@ def action_list_from_java(entries, state, capacity: int):
     if len(entries) > capacity:
         raise ValueError(f"action_list_from_java: {len(entries)} entries exceed capacity "
                          f"{capacity}")
-    occ = _np(state.occupancy)
     alive = _np(state.alive)
+    xs, ys = _np(state.x), _np(state.y)
     cols = {k: np.zeros(capacity, np.int32) for k in (
         "action_type", "direction", "produce_type", "target_x", "target_y", "duration")}
     unit = np.full(capacity, -1, np.int32)
     for i, (x, y, t, param, ptype, tx, ty) in enumerate(entries):
-        s = int(occ[y, x]) if (0 <= y < occ.shape[0] and 0 <= x < occ.shape[1]) else -1
-        if s < 0 or not alive[s]:
+        hits = np.nonzero(alive & (xs == x) & (ys == y))[0]
+        s = int(hits[0]) if len(hits) else -1
+        if s < 0:
             raise ValueError(f"action_list_from_java: entry {i} {entries[i]}: no unit at "
                              f"({x}, {y}) in the JAX state")
         unit[i] = s

@@ -203,7 +203,7 @@ def test_action_list_from_java(java):
     pa, entries = g.bot_action(bot, 1)
     al = oracle.action_list_from_java(entries, state, capacity=8)
     assert al.unit.shape == (8,)
-    occ = np.asarray(state.occupancy)
+    occ = np.asarray(state.occupancy).reshape(params.terrain.shape)
     for i, (x, y, t, param, ptype, tx, ty) in enumerate(entries):
         assert int(al.unit[i]) == occ[y, x]
         assert int(al.action_type[i]) == t
@@ -237,7 +237,7 @@ def test_jax_java_round_trip(java):
     for pad in (None, (18, 20)):
         params = hand_params(16, 16, pad)
         state = g.to_jax_state(params)
-        assert state.occupancy.shape == params.terrain.shape
+        assert state.occupancy.shape == (params.terrain.size,)
         assert state.occupancy.dtype == jnp.int16 and state.unit_type.dtype == jnp.int8
         occ = np.asarray(state.occupancy)
         alive = np.nonzero(np.asarray(state.alive))[0]

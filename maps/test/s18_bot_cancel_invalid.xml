@@ -1,0 +1,14 @@
+<rts.PhysicalGameState width="7" height="7">
+  <terrain>0000000000000000000000000000000000000000000000000</terrain>
+  <players>
+    <rts.Player ID="0" resources="5"/>
+    <rts.Player ID="1" resources="5"/>
+  </players>
+  <units>
+    <rts.units.Unit type="Worker" ID="1" player="0" x="1" y="1" resources="0" hitpoints="1"/>
+    <rts.units.Unit type="Resource" ID="2" player="-1" x="0" y="5" resources="5" hitpoints="1"/>
+    <rts.units.Unit type="Worker" ID="3" player="0" x="1" y="5" resources="1" hitpoints="1"/>
+    <rts.units.Unit type="Worker" ID="4" player="1" x="4" y="3" resources="0" hitpoints="1"/>
+    <rts.units.Unit type="Worker" ID="5" player="1" x="6" y="3" resources="0" hitpoints="1"/>
+  </units>
+</rts.PhysicalGameState>
