@@ -14,7 +14,7 @@ import jax.numpy as jnp
 
 from jaxrts.env import issue as issue_lib
 from jaxrts.env.cycle import cycle
-from jaxrts.env.state import AgentRows, GameParams, GameState, StepInfo
+from jaxrts.env.state import GameParams, GameState, StepInfo
 
 
 def init(params: GameParams) -> GameState:
@@ -72,14 +72,8 @@ def step(params: GameParams, state: GameState, action_p0, action_p1):
     (`params.max_cycles`, Java's `max_steps`) reached without it.
     """
     trace = issue_lib.IssueTrace.empty(params.num_slots)
-    if isinstance(action_p0, AgentRows) and isinstance(action_p1, AgentRows):
-        # Self-play: decode and judge both players' rows in one pass (see `DecodedRows`).
-        decoded = issue_lib.decode_agent_rows(params, state, action_p0.rows, action_p1.rows)
-        state, trace = issue_lib.issue_decoded_rows(params, state, 0, decoded, trace)
-        state, trace = issue_lib.issue_decoded_rows(params, state, 1, decoded, trace)
-    else:
-        state, trace = issue_lib.issue(params, state, 0, action_p0, trace)
-        state, trace = issue_lib.issue(params, state, 1, action_p1, trace)
+    state, trace = issue_lib.issue(params, state, 0, action_p0, trace)
+    state, trace = issue_lib.issue(params, state, 1, action_p1, trace)
     state = cycle(params, state)
     over, winner = game_over_and_winner(state)
     info = StepInfo(

@@ -48,18 +48,15 @@ class IssueTrace:
 
 def pending_reservations(params: GameParams, state: GameState):
     """The decoder's starting accumulator: the usage of every pending assignment of both players
-    (Java merges `resourceUsage` over `gs.getUnitActions()`): a bitmap of reserved positions and
-    the reserved produce cost per player."""
+    (Java merges `resourceUsage` over `gs.getUnitActions()`): each slot's reserved position (-1
+    for none) and the reserved produce cost per player."""
     act = stored_act(state)
     pos = rules.reserved_position(params, state.x.astype(jnp.int32), state.y.astype(jnp.int32),
                                   act)
-    size = rules.reservation_bitmap_size(params)
-    bitmap = jnp.zeros((size,), bool).at[jnp.where(state.busy & (pos >= 0), pos, size)].set(
-        True, mode="drop")
     cost = jnp.where(state.busy, rules.reserved_cost(params, act), 0)
-    owner = jnp.clip(state.owner.astype(jnp.int32), 0, 1)
-    per_player = jnp.zeros((2,), jnp.int32).at[owner].add(cost)
-    return bitmap, per_player
+    owner = state.owner.astype(jnp.int32)
+    per_player = jnp.stack([jnp.sum(jnp.where(owner == p, cost, 0)) for p in (0, 1)])
+    return jnp.where(state.busy, pos, -1), per_player
 
 
 def stored_act(state: GameState) -> Act:
@@ -80,12 +77,15 @@ def cost_consistent(this_cost, other_cost, resources):
     return ~jnp.any(bad, axis=-1)
 
 
-def _store(params: GameParams, state: GameState, slot, act: Act, seq, do) -> GameState:
-    """Insert `act` as `slot`'s assignment issued now, where `do` (scatters dropped elsewhere)."""
+def _store(params: GameParams, state: GameState, slot, act: Act, seq, do,
+           dur=None) -> GameState:
+    """Insert `act` as `slot`'s assignment issued now, where `do` (scatters dropped elsewhere).
+    `dur` is its ETA when the caller already has it."""
     n = params.num_slots
     idx = jnp.where(do, slot, n)
-    ut = state.unit_type[jnp.clip(slot, 0, n - 1)].astype(jnp.int32)
-    dur = rules.eta(params, ut, act)
+    if dur is None:
+        ut = state.unit_type[jnp.clip(slot, 0, n - 1)].astype(jnp.int32)
+        dur = rules.eta(params, ut, act)
 
     def put(arr, value):
         return arr.at[idx].set(jnp.asarray(value).astype(arr.dtype), mode="drop")
@@ -102,41 +102,6 @@ def _store(params: GameParams, state: GameState, slot, act: Act, seq, do) -> Gam
         action_seq=put(state.action_seq, seq))
 
 
-def _store_all(params: GameParams, state: GameState, act: Act, seq, do) -> GameState:
-    """`_store` for every slot at once (`act`, `seq`, `do` of shape (N,)): dense selects, no
-    scatter, because the index set is all slots."""
-    dur = rules.eta(params, state.unit_type.astype(jnp.int32), act)
-
-    def put(arr, value):
-        return jnp.where(do, jnp.asarray(value).astype(arr.dtype), arr)
-
-    return state.replace(
-        busy=state.busy | do,
-        action_type=put(state.action_type, act.action_type),
-        action_dir=put(state.action_dir, act.direction),
-        action_produce_type=put(state.action_produce_type, act.produce_type),
-        action_target_x=put(state.action_target_x, act.target_x),
-        action_target_y=put(state.action_target_y, act.target_y),
-        action_start=put(state.action_start, state.time),
-        action_duration=put(state.action_duration, dur),
-        action_seq=put(state.action_seq, seq))
-
-
-def _record_all(trace: IssueTrace, act: Act, do) -> IssueTrace:
-    """`_record` for every slot at once (dense selects)."""
-    return trace.replace(
-        issued_type=jnp.where(do, act.action_type.astype(jnp.int8), trace.issued_type),
-        issued_produce_type=jnp.where(
-            do, jnp.where(act.action_type == 4, act.produce_type, -1).astype(jnp.int8),
-            trace.issued_produce_type),
-        issued_target_x=jnp.where(
-            do, jnp.where(act.action_type == 5, act.target_x, -1).astype(jnp.int16),
-            trace.issued_target_x),
-        issued_target_y=jnp.where(
-            do, jnp.where(act.action_type == 5, act.target_y, -1).astype(jnp.int16),
-            trace.issued_target_y))
-
-
 def _record(trace: IssueTrace, slot, act: Act, n, do) -> IssueTrace:
     idx = jnp.where(do, slot, n)
     return trace.replace(
@@ -149,103 +114,60 @@ def _record(trace: IssueTrace, slot, act: Act, n, do) -> IssueTrace:
             jnp.where(act.action_type == 5, act.target_y, -1).astype(jnp.int16), mode="drop"))
 
 
-def idle_units_in_cell_order(params: GameParams, state: GameState, player):
-    """Slots of `player`'s idle units sorted by cell index, and their count. Padded cell order
-    `y*Wp + x` is the same order as Java's `y*W + x` on the true board."""
-    occ = state.occupancy.astype(jnp.int32)
-    n = params.num_slots
-    safe = jnp.maximum(occ, 0)
-    mine = (occ >= 0) & (state.owner[safe] == player) & ~state.busy[safe]
-    cells = jnp.nonzero(mine, size=occ.shape[0], fill_value=0)[0]
-    return jnp.where(jnp.arange(occ.shape[0]) < mine.sum(), occ[cells], n), mine.sum()
-
-
-@struct.dataclass
-class DecodedRows:
-    """Every slot's GridNet row decoded and judged once per step (both players at once): the
-    decoded action, its legality on the pre-issue board, the action it becomes after
-    `issueSafe`'s validity test, and its reservation. Legality depends only on the board, which
-    issuing does not change, so player 1's rows can be judged before player 0 is issued."""
-
-    act: Act
-    legal: jnp.ndarray
-    final: Act
-    position: jnp.ndarray
-    cost: jnp.ndarray
-
-
-def decode_agent_rows(params: GameParams, state: GameState, rows_p0, rows_p1) -> DecodedRows:
-    """Decode each slot's row from its owner's `(Hp*Wp, 7)` row array (spec §4.6) and test it."""
-    units = rules.Units.all_slots(state)
-    cell = jnp.clip(units.y * params.padded_width + units.x, 0, rows_p0.shape[0] - 1)
-    both = jnp.stack([rows_p0, rows_p1])
-    row = both[jnp.clip(units.owner, 0, 1), cell]
-    # The barriers materialise each stage once; without them XLA re-computes the decoded rows
-    # inside every consumer fusion, which made the decode several times slower on CPU.
-    act = jax.lax.optimization_barrier(rules.decode_row(row, units.x, units.y))
-    legal = jax.lax.optimization_barrier(rules.is_legal_units(
-        params, rules.board_codes(params, state), state.player_resources, units, act))
-    final = rules.select_act(legal, act, rules.none_act(rules.eta(params, units.unit_type, act),
-                                                         act))
-    position = rules.reserved_position(params, units.x, units.y, act)
-    return jax.lax.optimization_barrier(DecodedRows(
-        act=act, legal=legal, final=final, position=position,
-        cost=rules.reserved_cost(params, act)))
-
-
-def issue_decoded_rows(params: GameParams, state: GameState, player, decoded: DecodedRows,
-                       trace: IssueTrace):
+def issue_agent_rows(params: GameParams, state: GameState, player, action: AgentRows,
+                     trace: IssueTrace):
     """Java `JNIAI.getAction` + `issueSafe` for GridNet rows (spec §5.1–5.5).
 
-    The decoder walks the player's idle units in cell order; each row's reservation (valid or
-    not: phantom reservations, C8) is tested against the accumulator of all pending reservations
-    plus the rows accepted so far, with Java's asymmetric cost test (C9). Accepted rows become
-    their validated action (NONE(ETA) if illegal) and are stored in cell order.
+    The decoder walks the player's idle units in cell order (`y*Wp + x` orders cells as Java's
+    `y*W + x` does); each row is decoded, and its reservation (valid or not: phantom
+    reservations, C8) is tested against the accumulator of all pending reservations plus the
+    rows accepted so far, with Java's asymmetric cost test (C9). An accepted row becomes its
+    validated action (NONE(ETA) if illegal on the pre-issue board) and is stored right away:
+    storing changes no unit, so later rows are judged on the same board, and the insertion order
+    is the decode order. A rejected row leaves its unit idle (NONE(1), not stored).
+
+    All per-unit work happens in this loop, whose trip count is the number of idle units: a
+    step usually has a handful, while the slot table holds every cell of the map.
 
     `issue`'s conflict rule never fires for decoded rows: an accepted position is in no pending
     reservation, and an accepted cost passed `cost + acc <= R` against an accumulator that already
     holds every pending cost of that player (or there was none), so no pairwise test can fail.
     """
     n = params.num_slots
-    order, count = idle_units_in_cell_order(params, state, player)
-    pos = decoded.position
-    cost2 = jnp.where(jnp.arange(2) == player, decoded.cost[:, None], 0)
-    bitmap, acc_cost = pending_reservations(params, state)
-    size = bitmap.shape[0]
-
-    def body(carry):
-        i, bitmap, acc_cost, accepted = carry
-        s = order[i]
-        p = jnp.where(pos[s] >= 0, pos[s], size)
-        pos_ok = ~bitmap.at[p].get(mode="fill", fill_value=False)
-        ok = pos_ok & cost_consistent(cost2[s], acc_cost, state.player_resources)
-        bitmap = bitmap.at[jnp.where(ok, p, size)].set(True, mode="drop")
-        acc_cost = acc_cost + jnp.where(ok, cost2[s], 0)
-        accepted = accepted.at[s].set(ok)
-        return i + 1, bitmap, acc_cost, accepted
-
-    _, _, _, accepted = jax.lax.while_loop(
-        lambda c: c[0] < count, body, (0, bitmap, acc_cost, jnp.zeros((n,), bool)))
-
-    # Insertion order is the cell order: the cell index itself orders this issue's assignments,
-    # and `next_seq` then jumps past every cell so later issues come after them.
+    big = jnp.iinfo(jnp.int32).max
     cell = state.y.astype(jnp.int32) * params.padded_width + state.x.astype(jnp.int32)
     idle = state.alive & (state.owner == player) & ~state.busy
-    dropped = idle & ~accepted
-    trace = _record_all(trace, decoded.final, accepted)
-    trace = _record_all(trace, rules.none_act(1, decoded.act), dropped)
-    trace = trace.replace(dropped=trace.dropped | dropped,
-                          invalid=trace.invalid | (accepted & ~decoded.legal))
-    state = _store_all(params, state, decoded.final, state.next_seq + cell, accepted)
-    state = state.replace(next_seq=state.next_seq + state.occupancy.shape[0])
-    return state, trace
+    key = jnp.where(idle, cell, big)
+    reserved, acc_cost = pending_reservations(params, state)
+    resources = state.player_resources
 
+    def body(carry):
+        state, trace, reserved, acc_cost, last = carry
+        s = jnp.argmin(jnp.where(key > last, key, big))
+        units = rules.Units.of_slots(state, s)
+        row = action.rows[jnp.clip(cell[s], 0, action.rows.shape[0] - 1)]
+        act = rules.decode_row(row, units.x, units.y)
+        pos = rules.reserved_position(params, units.x, units.y, act)
+        cost = jnp.where(jnp.arange(2) == player, rules.reserved_cost(params, act), 0)
+        ok = (~jnp.any((pos >= 0) & (reserved == pos))
+              & cost_consistent(cost, acc_cost, resources))
+        legal = rules.is_legal_units(params, state, units, act)
+        duration = rules.eta(params, units.unit_type, act)
+        final = rules.select_act(legal, act, rules.none_act(duration, act))
+        state = _store(params, state, s, final, state.next_seq + cell[s], ok, duration)
+        trace = _record(trace, s, rules.select_act(ok, final, rules.none_act(1, act)), n,
+                        jnp.ones((), bool))
+        trace = trace.replace(
+            dropped=trace.dropped.at[s].set(~ok),
+            invalid=trace.invalid.at[s].set(ok & ~legal))
+        reserved = reserved.at[jnp.where(ok, s, n)].set(pos, mode="drop")
+        return state, trace, reserved, acc_cost + jnp.where(ok, cost, 0), key[s]
 
-def issue_agent_rows(params: GameParams, state: GameState, player, action: AgentRows,
-                     trace: IssueTrace):
-    """`issue_decoded_rows` for one player's `AgentRows`."""
-    decoded = decode_agent_rows(params, state, action.rows, action.rows)
-    return issue_decoded_rows(params, state, player, decoded, trace)
+    count = jnp.sum(idle)
+    state, trace, _, _, _ = jax.lax.fori_loop(
+        0, count, lambda i, c: body(c), (state, trace, reserved, acc_cost, jnp.int32(-1)))
+    # This issue's sequence numbers are next_seq + cell; jump past every cell for later issues.
+    return state.replace(next_seq=state.next_seq + state.occupancy.shape[0]), trace
 
 
 def issue_action_list(params: GameParams, state: GameState, player, action: ActionList,

@@ -126,11 +126,6 @@ def reserved_cost(params: GameParams, act: Act):
     return jnp.where(act.action_type == PRODUCE, by_type(params.utt.cost, ptype), 0).astype(jnp.int32)
 
 
-def reservation_bitmap_size(params: GameParams) -> int:
-    """Static size covering every shifted reserved position of any true size within the padding."""
-    return (params.padded_height + 2) * params.padded_width + 1
-
-
 @struct.dataclass
 class Units:
     """The fields of the acting units that the legality test reads, one entry per action."""
@@ -148,43 +143,33 @@ class Units:
                      x=state.x[slot].astype(jnp.int32), y=state.y[slot].astype(jnp.int32),
                      resources=state.resources[slot])
 
-    @staticmethod
-    def all_slots(state: GameState) -> "Units":
-        """Every slot, without a gather (an identity gather is not free inside vmap)."""
-        return Units(unit_type=state.unit_type.astype(jnp.int32),
-                     owner=state.owner.astype(jnp.int32), x=state.x.astype(jnp.int32),
-                     y=state.y.astype(jnp.int32), resources=state.resources)
 
 
 BLOCKED, EMPTY = -2, -1
 
 
-def board_codes(params: GameParams, state: GameState):
-    """Each padded cell as one int: BLOCKED (terrain != 0, padding), EMPTY, or
-    `4*type + owner + 1` for the unit on it, so one lookup answers "free?", "whose?" and "what?"."""
-    occ = state.occupancy.astype(jnp.int32)
-    safe = jnp.maximum(occ, 0)
+def code_at(params: GameParams, state: GameState, x, y):
+    """The cell at (x, y) as one int: BLOCKED (off the true board or terrain != 0), EMPTY, or
+    `4*type + owner + 1` for the unit on it, so one value answers "free?", "whose?", "what?"."""
+    cell = flat_cell(params, x, y)
+    terrain = params.terrain.reshape(-1).at[cell].get(mode="fill", fill_value=1)
+    slot = state.occupancy.at[cell].get(mode="fill", fill_value=-1).astype(jnp.int32)
+    safe = jnp.maximum(slot, 0)
     unit = 4 * state.unit_type[safe].astype(jnp.int32) + state.owner[safe].astype(jnp.int32) + 1
-    code = jnp.where(occ >= 0, unit, EMPTY)
-    return jnp.where(params.terrain.reshape(-1) != 0, BLOCKED, code)
+    return jnp.where(terrain != 0, BLOCKED, jnp.where(slot >= 0, unit, EMPTY))
 
 
-def code_at(params: GameParams, codes, x, y):
-    """The board code at (x, y); BLOCKED off the true board."""
-    return codes.at[flat_cell(params, x, y)].get(mode="fill", fill_value=BLOCKED)
-
-
-def is_legal_units(params: GameParams, codes, resources, units: Units, act: Act):
+def is_legal_units(params: GameParams, state: GameState, units: Units, act: Act):
     """Java `Unit.canExecuteAction`: is `act` in `getUnitActions(gs)` for each unit, judged on the
-    current board (`codes` from `board_codes`) with pending reservations ignored (spec §4.4).
-    `resources` is the players' current resources (2,)."""
+    state's current board with pending reservations ignored (spec §4.4)."""
+    resources = state.player_resources
     utt = params.utt
     ut = units.unit_type
     player = units.owner
     t = act.action_type
     dir_ok = (act.direction >= 0) & (act.direction < NUM_DIRS)
     nx, ny = neighbour(units.x, units.y, act.direction)
-    nb = code_at(params, codes, nx, ny)
+    nb = code_at(params, state, nx, ny)
     nb_type = jnp.maximum(nb, 0) // 4
     nb_owner = jnp.maximum(nb, 0) % 4 - 1
     free = dir_ok & (nb == EMPTY)
@@ -199,7 +184,7 @@ def is_legal_units(params: GameParams, codes, resources, units: Units, act: Act)
     ptype = jnp.clip(act.produce_type, 0, NUM_TYPES - 1)
     produce_ok = (ptype_ok & produces_type(params, ut, ptype)
                   & (resources[jnp.clip(player, 0, 1)] >= by_type(utt.cost, ptype)) & free)
-    victim = code_at(params, codes, act.target_x, act.target_y)
+    victim = code_at(params, state, act.target_x, act.target_y)
     v_owner = jnp.maximum(victim, 0) % 4 - 1
     dx = act.target_x - units.x
     dy = act.target_y - units.y
@@ -216,8 +201,7 @@ def is_legal_units(params: GameParams, codes, resources, units: Units, act: Act)
 
 def is_legal(params: GameParams, state: GameState, slot, act: Act):
     """`is_legal_units` for the units in `slot` (any shape) on the state's current board."""
-    return is_legal_units(params, board_codes(params, state), state.player_resources,
-                          Units.of_slots(state, slot), act)
+    return is_legal_units(params, state, Units.of_slots(state, slot), act)
 
 
 ROW_HIGH = (NUM_ACTION_TYPES, NUM_DIRS, NUM_DIRS, NUM_DIRS, NUM_DIRS, NUM_TYPES,
