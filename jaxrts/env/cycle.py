@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxrts.env import rules
+from jaxrts.env.batching import batch_max
 from jaxrts.env.state import ATTACK, HARVEST, MOVE, PRODUCE, RETURN, GameParams, GameState
 
 _BIG = jnp.iinfo(jnp.int32).max
@@ -23,12 +24,13 @@ def _set(arr, idx, value):
     return arr.at[idx].set(jnp.asarray(value).astype(arr.dtype), mode="drop")
 
 
-def _execute(params: GameParams, state: GameState, s, spawnable):
-    """Java `UnitAction.execute(unit, gs)` for the assignment of slot `s` (spec §4.5, 0.6.0)."""
+def _execute(params: GameParams, state: GameState, s, spawnable, active):
+    """Java `UnitAction.execute(unit, gs)` for the assignment of slot `s` (spec §4.5, 0.6.0);
+    nothing happens where `active` is False."""
     n = params.num_slots
     cells = state.occupancy.shape[0]
     utt = params.utt
-    t = state.action_type[s].astype(jnp.int32)
+    t = jnp.where(active, state.action_type[s].astype(jnp.int32), -1)
     ut = state.unit_type[s].astype(jnp.int32)
     player = jnp.clip(state.owner[s].astype(jnp.int32), 0, 1)
     ux = state.x[s].astype(jnp.int32)
@@ -42,62 +44,60 @@ def _execute(params: GameParams, state: GameState, s, spawnable):
     target = rules.unit_at(params, state, tx, ty)
     safe_target = jnp.maximum(target, 0)
 
+    # Exactly one action type runs, so each array below is written by one scatter whose indices
+    # (sent out of range where unused) never collide: fewer scatters per executed action.
     # ATTACK_LOCATION: whatever unit stands on the cell now, of any owner, loses minDamage hp.
     hit = is_attack & (target >= 0)
     hp_after = state.hp[safe_target].astype(jnp.int32) - utt.min_damage[ut]
-    hp = _set(state.hp, jnp.where(hit, target, n), hp_after)
     # HARVEST: no check that the target is a Resource (0.6.0, C5); the load is set, not added.
     amount = utt.harvest_amount[ut]
     harvest = (t == HARVEST) & (target >= 0) & utt.can_harvest[ut] & (carried == 0)
     left = state.resources[safe_target] - amount
-    resources = _set(state.resources, jnp.where(harvest, target, n), left)
-    resources = _set(resources, jnp.where(harvest, s, n), amount)
     # RETURN: into any stockpile now on the cell (its owner was checked at issue only, C17).
     delivers = ((t == RETURN) & (target >= 0)
                 & utt.is_stockpile[state.unit_type[safe_target].astype(jnp.int32)]
                 & (carried > 0))
-    player_resources = state.player_resources.at[player].add(jnp.where(delivers, carried, 0))
-    resources = _set(resources, jnp.where(delivers, s, n), 0)
     # Removal of a unit brought to hp <= 0 or resources <= 0: it leaves the board and its pending
     # assignment is dropped (but if it is still in this cycle's ready set, that action runs).
     killed = (hit & (hp_after <= 0)) | (harvest & (left <= 0))
     victim = jnp.where(killed, target, n)
-    alive = _set(state.alive, victim, False)
-    busy = _set(state.busy, victim, False)
-    occupancy = _set(state.occupancy, jnp.where(killed, target_cell, cells), -1)
-
     # MOVE: no checks at all; a unit that died this cycle moves off the board's books.
     move = t == MOVE
-    x = _set(state.x, jnp.where(move, s, n), nx)
-    y = _set(state.y, jnp.where(move, s, n), ny)
     on_board_mover = move & state.alive[s]
-    occupancy = _set(occupancy, jnp.where(on_board_mover, rules.flat_cell(params, ux, uy), cells),
-                     -1)
-    occupancy = _set(occupancy, jnp.where(on_board_mover, target_cell, cells), s)
-
     # PRODUCE: a new unit in a slot that was free when the cycle began (never one freed during
     # it, whose owner may still have a ready action); the cost is paid now and may go negative.
     produce = t == PRODUCE
     ptype = jnp.clip(state.action_produce_type[s].astype(jnp.int32), 0, utt.cost.shape[0] - 1)
     new = jnp.argmax(spawnable)
     new_idx = jnp.where(produce, new, n)
-    spawnable = _set(spawnable, new_idx, False)
-    player_resources = player_resources.at[player].add(jnp.where(produce, -utt.cost[ptype], 0))
-    occupancy = _set(occupancy, jnp.where(produce, target_cell, cells), new)
+
+    def put(arr, idx, values):
+        idx = jnp.stack(idx)
+        values = jnp.stack([jnp.asarray(v).astype(arr.dtype) for v in values])
+        return arr.at[idx].set(values, mode="drop")
+
+    player_resources = state.player_resources.at[player].add(
+        jnp.where(delivers, carried, 0) - jnp.where(produce, utt.cost[ptype], 0))
     state = state.replace(
-        hp=_set(hp, new_idx, utt.hp[ptype]),
-        resources=_set(resources, new_idx, 0),
-        alive=_set(alive, new_idx, True),
-        busy=_set(busy, new_idx, False),
+        hp=put(state.hp, [jnp.where(hit, target, n), new_idx], [hp_after, utt.hp[ptype]]),
+        resources=put(state.resources,
+                      [jnp.where(harvest, target, n), jnp.where(harvest, s, n),
+                       jnp.where(delivers, s, n), new_idx], [left, amount, 0, 0]),
+        alive=put(state.alive, [victim, new_idx], [False, True]),
+        busy=put(state.busy, [jnp.where(active, s, n), victim, new_idx], [False, False, False]),
+        occupancy=put(state.occupancy,
+                      [jnp.where(killed, target_cell, cells),
+                       jnp.where(on_board_mover, rules.flat_cell(params, ux, uy), cells),
+                       jnp.where(on_board_mover, target_cell, cells),
+                       jnp.where(produce, target_cell, cells)], [-1, -1, s, new]),
+        x=put(state.x, [jnp.where(move, s, n), new_idx], [nx, nx]),
+        y=put(state.y, [jnp.where(move, s, n), new_idx], [ny, ny]),
         unit_type=_set(state.unit_type, new_idx, ptype),
         owner=_set(state.owner, new_idx, player),
-        x=_set(x, new_idx, nx),
-        y=_set(y, new_idx, ny),
         creation_key=_set(state.creation_key, new_idx, state.next_creation_key),
         next_creation_key=state.next_creation_key + produce.astype(jnp.int32),
-        player_resources=player_resources,
-        occupancy=occupancy)
-    return state, spawnable
+        player_resources=player_resources)
+    return state, _set(spawnable, new_idx, False)
 
 
 def cycle(params: GameParams, state: GameState) -> GameState:
@@ -107,13 +107,14 @@ def cycle(params: GameParams, state: GameState) -> GameState:
     ready = state.busy & (state.action_start + state.action_duration <= state.time)
     spawnable = ~state.alive
 
-    def body(carry):
+    def body(_, carry):
         state, remaining, spawnable = carry
         s = jnp.argmin(jnp.where(remaining, state.action_seq, _BIG))
+        active = remaining[s]  # False once this game has run its ready set (batched loops)
         remaining = remaining.at[s].set(False)
-        state = state.replace(busy=state.busy.at[s].set(False))
-        state, spawnable = _execute(params, state, s, spawnable)
+        state, spawnable = _execute(params, state, s, spawnable, active)
         return state, remaining, spawnable
 
-    state, _, _ = jax.lax.while_loop(lambda c: jnp.any(c[1]), body, (state, ready, spawnable))
+    state, _, _ = jax.lax.fori_loop(0, batch_max(jnp.sum(ready)), body,
+                                    (state, ready, spawnable))
     return state

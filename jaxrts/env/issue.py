@@ -18,8 +18,10 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxrts.env import rules
+from jaxrts.env.batching import batch_max
 from jaxrts.env.rules import Act
-from jaxrts.env.state import NONE, ActionList, AgentRows, GameParams, GameState
+from jaxrts.env.state import (ATTACK, NONE, PRODUCE, ActionList, AgentRows, GameParams,
+                              GameState)
 
 _BIG = jnp.iinfo(jnp.int32).max
 
@@ -107,11 +109,11 @@ def _record(trace: IssueTrace, slot, act: Act, n, do) -> IssueTrace:
     return trace.replace(
         issued_type=trace.issued_type.at[idx].set(act.action_type.astype(jnp.int8), mode="drop"),
         issued_produce_type=trace.issued_produce_type.at[idx].set(
-            jnp.where(act.action_type == 4, act.produce_type, -1).astype(jnp.int8), mode="drop"),
+            jnp.where(act.action_type == PRODUCE, act.produce_type, -1).astype(jnp.int8), mode="drop"),
         issued_target_x=trace.issued_target_x.at[idx].set(
-            jnp.where(act.action_type == 5, act.target_x, -1).astype(jnp.int16), mode="drop"),
+            jnp.where(act.action_type == ATTACK, act.target_x, -1).astype(jnp.int16), mode="drop"),
         issued_target_y=trace.issued_target_y.at[idx].set(
-            jnp.where(act.action_type == 5, act.target_y, -1).astype(jnp.int16), mode="drop"))
+            jnp.where(act.action_type == ATTACK, act.target_y, -1).astype(jnp.int16), mode="drop"))
 
 
 def issue_agent_rows(params: GameParams, state: GameState, player, action: AgentRows,
@@ -142,30 +144,48 @@ def issue_agent_rows(params: GameParams, state: GameState, player, action: Agent
     resources = state.player_resources
 
     def body(carry):
-        state, trace, reserved, acc_cost, last = carry
+        state, reserved, acc_cost, last = carry
         s = jnp.argmin(jnp.where(key > last, key, big))
+        active = key[s] < big  # False once this game has no idle unit left (batched loops)
         units = rules.Units.of_slots(state, s)
         row = action.rows[jnp.clip(cell[s], 0, action.rows.shape[0] - 1)]
         act = rules.decode_row(row, units.x, units.y)
         pos = rules.reserved_position(params, units.x, units.y, act)
         cost = jnp.where(jnp.arange(2) == player, rules.reserved_cost(params, act), 0)
         ok = (~jnp.any((pos >= 0) & (reserved == pos))
-              & cost_consistent(cost, acc_cost, resources))
+              & cost_consistent(cost, acc_cost, resources)) & active
         legal = rules.is_legal_units(params, state, units, act)
         duration = rules.eta(params, units.unit_type, act)
         final = rules.select_act(legal, act, rules.none_act(duration, act))
         state = _store(params, state, s, final, state.next_seq + cell[s], ok, duration)
-        trace = _record(trace, s, rules.select_act(ok, final, rules.none_act(1, act)), n,
-                        jnp.ones((), bool))
-        trace = trace.replace(
-            dropped=trace.dropped.at[s].set(~ok),
-            invalid=trace.invalid.at[s].set(ok & ~legal))
         reserved = reserved.at[jnp.where(ok, s, n)].set(pos, mode="drop")
-        return state, trace, reserved, acc_cost + jnp.where(ok, cost, 0), key[s]
+        return (state, reserved, acc_cost + jnp.where(ok, cost, 0),
+                jnp.where(active, key[s], last))
 
-    count = jnp.sum(idle)
-    state, trace, _, _, _ = jax.lax.fori_loop(
-        0, count, lambda i, c: body(c), (state, trace, reserved, acc_cost, jnp.int32(-1)))
+    count = batch_max(jnp.sum(idle))
+    state, _, _, _ = jax.lax.fori_loop(
+        0, count, lambda i, c: body(c), (state, reserved, acc_cost, jnp.int32(-1)))
+    # The reward trace, read off the stored assignments rather than written in the loop (fewer
+    # scatters per unit): an idle unit either got its validated row stored now, or was dropped
+    # (NONE(1), not stored). Only validity makes a stored NONE last longer than the agent's
+    # explicit NONE(-1).
+    stored = idle & state.busy
+    issued = stored_act(state)
+    issued_type = jnp.where(stored, issued.action_type, NONE)
+    trace = trace.replace(
+        issued_type=jnp.where(idle, issued_type.astype(jnp.int8), trace.issued_type),
+        issued_produce_type=jnp.where(
+            idle, jnp.where(issued_type == PRODUCE, issued.produce_type, -1).astype(jnp.int8),
+            trace.issued_produce_type),
+        issued_target_x=jnp.where(
+            idle, jnp.where(issued_type == ATTACK, issued.target_x, -1).astype(jnp.int16),
+            trace.issued_target_x),
+        issued_target_y=jnp.where(
+            idle, jnp.where(issued_type == ATTACK, issued.target_y, -1).astype(jnp.int16),
+            trace.issued_target_y),
+        dropped=trace.dropped | (idle & ~stored),
+        invalid=trace.invalid | (stored & (issued.action_type == NONE)
+                                 & (issued.duration != -1)))
     # This issue's sequence numbers are next_seq + cell; jump past every cell for later issues.
     return state.replace(next_seq=state.next_seq + state.occupancy.shape[0]), trace
 
@@ -222,20 +242,21 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
         def walk(c):
             remaining, cur, state, replaced_new, older_first, cancelled = c
             e = jnp.argmin(jnp.where(remaining, state.action_seq, _BIG))
+            has = remaining[e]  # False once this game has no conflict left (batched loops)
             same_cycle = state.action_start[e] == time
             d = jnp.minimum(state.action_duration[e].astype(jnp.int32), cur)
-            e_idx = jnp.where(same_cycle, e, n)
+            e_idx = jnp.where(same_cycle & has, e, n)
             state = state.replace(
                 action_type=state.action_type.at[e_idx].set(NONE, mode="drop"),
                 action_duration=state.action_duration.at[e_idx].set(d, mode="drop"))
-            older_first = older_first | (~same_cycle & ~replaced_new)
+            older_first = older_first | (has & ~same_cycle & ~replaced_new)
             cancelled = cancelled.at[e_idx].set(True, mode="drop")
-            cur = jnp.where(same_cycle, d, -1)
-            return (remaining.at[e].set(False), cur, state, jnp.ones((), bool), older_first,
+            cur = jnp.where(has, jnp.where(same_cycle, d, -1), cur)
+            return (remaining.at[e].set(False), cur, state, replaced_new | has, older_first,
                     cancelled)
 
-        remaining, cur, state, replaced, older_first, cancelled = jax.lax.while_loop(
-            lambda c: jnp.any(c[0]), walk,
+        remaining, cur, state, replaced, older_first, cancelled = jax.lax.fori_loop(
+            0, batch_max(jnp.sum(conflict)), lambda j, c: walk(c),
             (conflict, cur, state, jnp.zeros((), bool), jnp.zeros((), bool), trace.cancelled))
         final = rules.select_act(replaced, rules.none_act(cur, ua), ua)
         state = _store(params, state, s, final, state.next_seq, present)
@@ -251,7 +272,7 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
         return state, trace
 
     # Trip count: up to the last used entry of the list.
-    used = jnp.where(unit >= 0, jnp.arange(capacity) + 1, 0).max()
+    used = batch_max(jnp.where(unit >= 0, jnp.arange(capacity) + 1, 0).max())
     state, trace = jax.lax.fori_loop(0, used, issue_one, (state, trace))
     return state, trace
 
