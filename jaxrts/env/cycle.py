@@ -69,6 +69,8 @@ def _execute(params: GameParams, state: GameState, s, spawnable, active):
     produce = t == PRODUCE
     ptype = jnp.clip(state.action_produce_type[s].astype(jnp.int32), 0, utt.cost.shape[0] - 1)
     new = jnp.argmax(spawnable)
+    overflow = produce & ~spawnable[new]  # only possible with a reduced `max_units`
+    produce = produce & ~overflow
     new_idx = jnp.where(produce, new, n)
 
     def put(arr, idx, values):
@@ -97,24 +99,25 @@ def _execute(params: GameParams, state: GameState, s, spawnable, active):
         creation_key=_set(state.creation_key, new_idx, state.next_creation_key),
         next_creation_key=state.next_creation_key + produce.astype(jnp.int32),
         player_resources=player_resources)
-    return state, _set(spawnable, new_idx, False)
+    return state, _set(spawnable, new_idx, False), overflow
 
 
-def cycle(params: GameParams, state: GameState) -> GameState:
+def cycle(params: GameParams, state: GameState):
     """One game cycle: `time += 1`, then every assignment with `start + ETA <= time`, in insertion
-    order. Durations <= 0 therefore complete in the next cycle, like 1 (C22)."""
+    order. Durations <= 0 therefore complete in the next cycle, like 1 (C22). Returns the state
+    and whether a produce found no free slot (see `maps.load_map`'s `max_units`)."""
     state = state.replace(time=state.time + 1)
     ready = state.busy & (state.action_start + state.action_duration <= state.time)
     spawnable = ~state.alive
 
     def body(_, carry):
-        state, remaining, spawnable = carry
+        state, remaining, spawnable, overflow = carry
         s = jnp.argmin(jnp.where(remaining, state.action_seq, _BIG))
         active = remaining[s]  # False once this game has run its ready set (batched loops)
         remaining = remaining.at[s].set(False)
-        state, spawnable = _execute(params, state, s, spawnable, active)
-        return state, remaining, spawnable
+        state, spawnable, full = _execute(params, state, s, spawnable, active)
+        return state, remaining, spawnable, overflow | full
 
-    state, _, _ = jax.lax.fori_loop(0, batch_max(jnp.sum(ready)), body,
-                                    (state, ready, spawnable))
-    return state
+    state, _, _, overflow = jax.lax.fori_loop(0, batch_max(jnp.sum(ready)), body,
+                                              (state, ready, spawnable, jnp.zeros((), bool)))
+    return state, overflow

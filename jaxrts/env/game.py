@@ -74,14 +74,14 @@ def step(params: GameParams, state: GameState, action_p0, action_p1):
     trace = issue_lib.IssueTrace.empty(params.num_slots)
     state, trace = issue_lib.issue(params, state, 0, action_p0, trace)
     state, trace = issue_lib.issue(params, state, 1, action_p1, trace)
-    state = cycle(params, state)
+    state, overflow = cycle(params, state)
     over, winner = game_over_and_winner(state)
     info = StepInfo(
         issued_type=trace.issued_type, issued_produce_type=trace.issued_produce_type,
         issued_target_x=trace.issued_target_x, issued_target_y=trace.issued_target_y,
         dropped=trace.dropped, invalid=trace.invalid, cancelled=trace.cancelled,
         game_over=over, winner=winner, terminated=over,
-        truncated=~over & (state.time >= params.max_cycles))
+        truncated=~over & (state.time >= params.max_cycles), slot_overflow=overflow)
     return state, info
 
 

@@ -268,9 +268,40 @@ def map_max_cycles(name: str) -> int:
     return MAP_CYCLES.get(name, DEFAULT_MAX_CYCLES)
 
 
+def economic_capacity(spec: MapSpec, utt_version: int = 1) -> int:
+    """A bound on the units alive at once when no player's resources ever go negative.
+
+    Each produced unit costs at least `c_min` resources, and everything a player can spend comes
+    from its starting resources, the loads carried at the start and what is harvested: the map's
+    Resources, plus one load per unit drained by the 0.6.0 harvest of a non-Resource (C5), which
+    also removes that unit. With a load no larger than the cheapest product (`h <= c_min`, true
+    in UTT v1 and v2) the C5 term cannot add units, so
+
+        alive <= units at start + (starting resources + carried + harvestable) / c_min.
+
+    Resources never go negative with agent rows (the decoder and validity keep every player's
+    pending produce costs within its resources, and costs are paid from them at completion) nor
+    with bots that check costs cumulatively, as all Java and jaxrts bots do. Capped by the
+    number of cells, which always bounds the units.
+    """
+    utt = unit_type_table(utt_version)
+    produced = np.asarray(utt.produces).any(axis=0)
+    c_min = int(np.asarray(utt.cost)[produced].min())
+    h = int(np.asarray(utt.harvest_amount)[np.asarray(utt.can_harvest)].max())
+    cells = spec.width * spec.height
+    if h > c_min:
+        return cells
+    resource = TYPE_IDS["Resource"]
+    harvestable = sum(-(-u.resources // h) * h for u in spec.units if u.type == resource)
+    carried = sum(u.resources for u in spec.units if u.type != resource)
+    budget = sum(spec.player_resources) + carried + harvestable
+    return min(cells, len(spec.units) + budget // c_min)
+
+
 def params_from_spec(spec: MapSpec, utt_version: int = 1,
                      pad_to: tuple[int, int] | None = None,
-                     max_cycles: int | None = None) -> GameParams:
+                     max_cycles: int | None = None,
+                     max_units: int | str | None = None) -> GameParams:
     """`GameParams` of a parsed map; see `load_map`."""
     H, W = spec.height, spec.width
     if pad_to is None:
@@ -291,8 +322,19 @@ def params_from_spec(spec: MapSpec, utt_version: int = 1,
     terrain = np.ones((Hp, Wp), np.int8)
     terrain[:H, :W] = spec.terrain
 
-    N = Hp * Wp
     n = len(spec.units)
+    if max_units is None:
+        N = Hp * Wp
+    elif max_units == "economic":
+        N = economic_capacity(spec, utt_version)
+    elif isinstance(max_units, (int, np.integer)) and not isinstance(max_units, bool):
+        N = int(max_units)
+        if not n <= N <= Hp * Wp:
+            raise MapError(f"map {spec.path}: max_units={N} must hold the map's {n} units and "
+                           f"be at most the {Hp * Wp} cells")
+    else:
+        raise MapError(f"map {spec.path}: max_units must be None (one slot per cell), "
+                       f"'economic' or an int, got {max_units!r}")
     alive = np.zeros(N, np.bool_)
     utype = np.zeros(N, np.int8)
     owner = np.full(N, -1, np.int8)
@@ -322,7 +364,7 @@ def params_from_spec(spec: MapSpec, utt_version: int = 1,
 
 
 def load_map(path: str | Path, utt_version: int = 1, pad_to: tuple[int, int] | None = None,
-             max_cycles: int | None = None) -> GameParams:
+             max_cycles: int | None = None, max_units: int | str | None = None) -> GameParams:
     """Load a map XML into static `GameParams`.
 
     - `path`: absolute, or relative (looked up as in `resolve_map_path`).
@@ -332,11 +374,19 @@ def load_map(path: str | Path, utt_version: int = 1, pad_to: tuple[int, int] | N
     - `max_cycles`: the truncation limit; default Table 6.1's value for the map's file stem,
       else `DEFAULT_MAX_CYCLES` (2000, gym's `max_steps`).
 
-    The map's units fill the first slots in XML order; the other `Hp*Wp - len(units)` slots are
-    empty (alive False, type 0, owner -1, x y hp resources 0).
+    - `max_units`: the slot table's capacity. `None` (default): one slot per padded cell, which
+      can never overflow. `"economic"`: `economic_capacity` (e.g. 118 instead of 256 slots on
+      basesWorkers16x16A), exact whenever no player's resources go negative — always with agent
+      rows and with cost-checking bots; an int: that many slots. The step is faster with fewer
+      slots; if a produce ever finds no free slot, `StepInfo.slot_overflow` is raised and that
+      produce creates nothing.
+
+    The map's units fill the first slots in XML order; the other slots are empty (alive False,
+    type 0, owner -1, x y hp resources 0).
     """
     spec = parse_map(resolve_map_path(path))
-    return params_from_spec(spec, utt_version=utt_version, pad_to=pad_to, max_cycles=max_cycles)
+    return params_from_spec(spec, utt_version=utt_version, pad_to=pad_to, max_cycles=max_cycles,
+                            max_units=max_units)
 
 
 def stack_params(params: Sequence[GameParams]) -> GameParams:

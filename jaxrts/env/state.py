@@ -1,9 +1,10 @@
 """The engine's data types: static per-map `GameParams`, the dynamic `GameState`, the two kinds of
 player input (`AgentRows`, `ActionList`) and the per-step `StepInfo`.
 
-Units live in a fixed table of `N` slots. `N` is the padded number of cells, `Hp*Wp`: every unit
-occupies its own cell, so at most `Hp*Wp` units are ever alive at once, and a dead slot is
-reused by a later produce (never within the cycle in which it died, see `game.py`). List order
+Units live in a fixed table of `N` slots. By default `N` is the padded number of cells, `Hp*Wp`:
+every unit occupies its own cell, so at most `Hp*Wp` units are ever alive at once (a smaller,
+economic bound is available, see `maps.economic_capacity`). A dead slot is reused by a later
+produce (never within the cycle in which it died, see `cycle.py`). List order
 (Java's `pgs.units`) is kept by a monotone creation key, assignment insertion order (Java's
 `LinkedHashMap unitActions`) by a monotone issue sequence number (spec §3.5).
 
@@ -143,3 +144,4 @@ class StepInfo:
     winner: jnp.ndarray  # () int8: -1 draw or not over
     terminated: jnp.ndarray  # () bool: game over
     truncated: jnp.ndarray  # () bool: time limit reached without game over
+    slot_overflow: jnp.ndarray  # () bool: a produce found no free slot (reduced max_units only)
