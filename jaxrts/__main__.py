@@ -14,15 +14,7 @@ import jax.numpy as jnp
 
 from jaxrts.env import game, render
 from jaxrts.env.maps import MapError, load_map
-from jaxrts.env.state import ROW_LEN, AgentRows
-
-# Upper bounds of the 7 row components: type, 4 directions, produce type, attack index.
-ROW_HIGH = jnp.array([6, 4, 4, 4, 4, 7, 49], jnp.int32)
-
-
-def random_rows(key, num_cells: int) -> AgentRows:
-    """Uniformly random rows (not masked): the engine decodes and validates them as Java does."""
-    return AgentRows(jax.random.randint(key, (num_cells, ROW_LEN), 0, ROW_HIGH))
+from jaxrts.env.sampling import uniform_rows as random_rows
 
 
 def play(params, key, frame_every: int, num_chunks: int):
