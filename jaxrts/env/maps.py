@@ -268,6 +268,21 @@ def map_max_cycles(name: str) -> int:
     return MAP_CYCLES.get(name, DEFAULT_MAX_CYCLES)
 
 
+def slot_table(units, num_slots: int):
+    """numpy unit-table columns `(alive, type, owner, x, y, hp, resources)` of length
+    `num_slots` in the state's dtypes, with `units` — `(type, owner, x, y, hp, resources)`
+    tuples in unit-list order — in the first slots and the rest empty (owner -1)."""
+    alive = np.zeros(num_slots, np.bool_)
+    columns = [np.zeros(num_slots, np.int8), np.full(num_slots, -1, np.int8),
+               np.zeros(num_slots, np.int16), np.zeros(num_slots, np.int16),
+               np.zeros(num_slots, np.int16), np.zeros(num_slots, np.int32)]
+    for i, unit in enumerate(units):
+        alive[i] = True
+        for column, value in zip(columns, unit):
+            column[i] = value
+    return (alive, *columns)
+
+
 def economic_capacity(spec: MapSpec, utt_version: int = 1) -> int:
     """A bound on the units alive at once when no player's resources ever go negative.
 
@@ -335,16 +350,8 @@ def params_from_spec(spec: MapSpec, utt_version: int = 1,
     else:
         raise MapError(f"map {spec.path}: max_units must be None (one slot per cell), "
                        f"'economic' or an int, got {max_units!r}")
-    alive = np.zeros(N, np.bool_)
-    utype = np.zeros(N, np.int8)
-    owner = np.full(N, -1, np.int8)
-    x = np.zeros(N, np.int16)
-    y = np.zeros(N, np.int16)
-    hp = np.zeros(N, np.int16)
-    res = np.zeros(N, np.int32)
-    alive[:n] = True
-    for i, u in enumerate(spec.units):
-        utype[i], owner[i], x[i], y[i], hp[i], res[i] = u.type, u.owner, u.x, u.y, u.hp, u.resources
+    alive, utype, owner, x, y, hp, res = slot_table(
+        [(u.type, u.owner, u.x, u.y, u.hp, u.resources) for u in spec.units], N)
 
     return GameParams(
         width=jnp.asarray(W, jnp.int32),

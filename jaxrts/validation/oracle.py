@@ -526,13 +526,10 @@ def canonical_to_jax_state(canon: dict, params):
     n = len(units)
     if n > N:
         raise ValueError(f"to_jax_state: {n} units do not fit in {N} slots")
-    alive = np.zeros(N, np.bool_)
-    utype = np.zeros(N, np.int8)
-    owner = np.full(N, -1, np.int8)
-    x = np.zeros(N, np.int16)
-    y = np.zeros(N, np.int16)
-    hp = np.zeros(N, np.int16)
-    res = np.zeros(N, np.int32)
+    from jaxrts.env.maps import slot_table
+
+    alive, utype, owner, x, y, hp, res = slot_table(
+        [(u["type"], u["owner"], u["x"], u["y"], u["hp"], u["resources"]) for u in units], N)
     ckey = np.zeros(N, np.int32)
     busy = np.zeros(N, np.bool_)
     a_type = np.zeros(N, np.int8)
@@ -545,9 +542,7 @@ def canonical_to_jax_state(canon: dict, params):
     a_seq = np.zeros(N, np.int32)
     occ = np.full((Hp, Wp), -1, np.int16)
     for i, u in enumerate(units):
-        alive[i] = True
-        utype[i], owner[i], x[i], y[i] = u["type"], u["owner"], u["x"], u["y"]
-        hp[i], res[i], ckey[i] = u["hp"], u["resources"], i
+        ckey[i] = i
         if not (0 <= u["x"] < W and 0 <= u["y"] < H):
             raise ValueError(f"to_jax_state: unit #{i} stands off the {W}x{H} board at "
                              f"({u['x']}, {u['y']})")
