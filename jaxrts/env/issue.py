@@ -146,9 +146,13 @@ def issue_agent_rows(params: GameParams, state: GameState, player, action: Agent
     def body(carry):
         state, reserved, acc_cost, last = carry
         s = jnp.argmin(jnp.where(key > last, key, big))
-        active = key[s] < big  # False once this game has no idle unit left (batched loops)
-        units = rules.Units.of_slots(state, s)
-        row = action.rows[jnp.clip(cell[s], 0, action.rows.shape[0] - 1)]
+        c = key[s]  # the unit's cell
+        active = c < big  # False once this game has no idle unit left (batched loops)
+        units = rules.Units(unit_type=state.unit_type[s].astype(jnp.int32),
+                            owner=jnp.int32(player) + jnp.zeros((), jnp.int32),
+                            x=c % params.padded_width, y=c // params.padded_width,
+                            resources=state.resources[s])
+        row = action.rows[jnp.clip(c, 0, action.rows.shape[0] - 1)]
         act = rules.decode_row(row, units.x, units.y)
         pos = rules.reserved_position(params, units.x, units.y, act)
         cost = jnp.where(jnp.arange(2) == player, rules.reserved_cost(params, act), 0)
@@ -157,10 +161,9 @@ def issue_agent_rows(params: GameParams, state: GameState, player, action: Agent
         legal = rules.is_legal_units(params, state, units, act)
         duration = rules.eta(params, units.unit_type, act)
         final = rules.select_act(legal, act, rules.none_act(duration, act))
-        state = _store(params, state, s, final, state.next_seq + cell[s], ok, duration)
+        state = _store(params, state, s, final, state.next_seq + c, ok, duration)
         reserved = reserved.at[jnp.where(ok, s, n)].set(pos, mode="drop")
-        return (state, reserved, acc_cost + jnp.where(ok, cost, 0),
-                jnp.where(active, key[s], last))
+        return (state, reserved, acc_cost + jnp.where(ok, cost, 0), jnp.where(active, c, last))
 
     count = batch_max(jnp.sum(idle))
     state, _, _, _ = jax.lax.fori_loop(
