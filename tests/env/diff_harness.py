@@ -62,8 +62,9 @@ def java_map_path(path: str) -> str:
 
 
 @functools.lru_cache(maxsize=None)
-def params_for(path: str, pad: tuple[int, int] | None = None):
-    return load_map(path, pad_to=pad)
+def params_for(path: str, pad: tuple[int, int] | None = None, utt_version: int = 1,
+               max_units=None):
+    return load_map(path, pad_to=pad, utt_version=utt_version, max_units=max_units)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -172,14 +173,16 @@ class _Tally:
 
 
 def play_selfplay(map_path: str, seed: int, cycles: int, policy0: str = "masked",
-                  policy1: str = "masked", pad: tuple[int, int] | None = None) -> Result:
+                  policy1: str = "masked", pad: tuple[int, int] | None = None,
+                  utt_version: int = 1, max_units=None) -> Result:
     """A self-play game of `cycles` cycles (or to game over), compared every cycle."""
     label = (f"selfplay map={map_id(map_path)} seed={seed} p0={policy0} p1={policy1}"
-             + (f" pad={pad}" if pad else ""))
-    params = params_for(map_path, pad)
+             + (f" pad={pad}" if pad else "") + (f" utt=v{utt_version}" if utt_version != 1 else "")
+             + (f" max_units={max_units}" if max_units else ""))
+    params = params_for(map_path, pad, utt_version, max_units)
     board = _board(params)
     rng = np.random.default_rng(seed)
-    g = oracle.JavaGame(java_map_path(map_path))
+    g = oracle.JavaGame(java_map_path(map_path), utt_version=utt_version)
     state = INIT(params)
     _check(label, g, state, params)
     tally = _Tally()

@@ -115,6 +115,19 @@ BOT_GAMES = (
 )
 
 
+def test_selfplay_utt_v2():
+    """The competition table (UTT v2: faster Base/Barracks production, tougher Heavy)."""
+    res = play_selfplay("maps/16x16/TwoBasesBarracks16x16.xml", 21, 300, "masked", "random",
+                          utt_version=2)
+    assert res.cycles > 0
+
+
+def test_selfplay_economic_capacity():
+    """The reduced slot table of `max_units="economic"` plays Java's game too."""
+    play_selfplay("maps/8x8/FourBasesWorkers8x8.xml", 22, 300, "masked", "masked",
+                    max_units="economic")
+
+
 @pytest.mark.parametrize("seed,map_path,bot", [
     pytest.param(20 + i, m, b, id=f"{map_id(m)}-{b}") for i, (m, b) in enumerate(BOT_GAMES)])
 def test_vs_bot(map_path, bot, seed):

@@ -311,3 +311,24 @@ def test_parse_matches_java_loader():
                       for u in pgs.getUnits()]
         ours = [(u.id, u.type_name, u.owner, u.x, u.y, u.hp, u.resources) for u in spec.units]
         assert java_units == ours, rel
+
+
+def test_unit_type_tables_v1_and_v2_differ_where_java_does():
+    """spec §2.3/§2.4: v2 (competition) shortens Base and Barracks production and makes Heavy
+    tougher; everything else is v1's. v3 (random damage) is refused."""
+    from jaxrts.env.units import BARRACKS, BASE, HEAVY, WORKER, unit_type_table
+
+    v1, v2 = unit_type_table(1), unit_type_table(2)
+    assert (int(v1.produce_time[BASE]), int(v2.produce_time[BASE])) == (250, 200)
+    assert (int(v1.produce_time[BARRACKS]), int(v2.produce_time[BARRACKS])) == (200, 100)
+    assert [int(t.move_time[HEAVY]) for t in (v1, v2)] == [12, 10]
+    assert [int(t.hp[HEAVY]) for t in (v1, v2)] == [4, 8]
+    assert [int(t.cost[HEAVY]) for t in (v1, v2)] == [2, 3]
+    changed = {"produce_time", "move_time", "hp", "cost"}
+    for field in v1.__dataclass_fields__:
+        a, b = np.asarray(getattr(v1, field)), np.asarray(getattr(v2, field))
+        if field not in changed:
+            np.testing.assert_array_equal(a, b, err_msg=field)
+    assert int(v1.harvest_time[WORKER]) == 20 and int(v1.move_time[BASE]) == 10  # defaults kept
+    with pytest.raises(ValueError, match="version"):
+        unit_type_table(3)
