@@ -14,7 +14,7 @@ import jax.numpy as jnp
 
 from jaxrts.env import issue as issue_lib
 from jaxrts.env.cycle import cycle
-from jaxrts.env.state import GameParams, GameState, StepInfo
+from jaxrts.env.state import AgentRows, GameParams, GameState, StepInfo
 
 
 def init(params: GameParams) -> GameState:
@@ -72,8 +72,13 @@ def step(params: GameParams, state: GameState, action_p0, action_p1):
     (`params.max_cycles`, Java's `max_steps`) reached without it.
     """
     trace = issue_lib.IssueTrace.empty(params.num_slots)
-    state, trace = issue_lib.issue(params, state, 0, action_p0, trace)
-    state, trace = issue_lib.issue(params, state, 1, action_p1, trace)
+    if isinstance(action_p0, AgentRows) and isinstance(action_p1, AgentRows):
+        # Self-play: both players' rows in one decode loop, player 1 after player 0.
+        state, trace = issue_lib.issue_agent_players(
+            params, state, ((0, action_p0), (1, action_p1)), trace)
+    else:
+        state, trace = issue_lib.issue(params, state, 0, action_p0, trace)
+        state, trace = issue_lib.issue(params, state, 1, action_p1, trace)
     state, overflow = cycle(params, state)
     over, winner = game_over_and_winner(state)
     info = StepInfo(

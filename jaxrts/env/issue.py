@@ -13,6 +13,8 @@ such units, never the number of slots.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -118,9 +120,16 @@ def _record(trace: IssueTrace, slot, act: Act, n, do) -> IssueTrace:
 
 def issue_agent_rows(params: GameParams, state: GameState, player, action: AgentRows,
                      trace: IssueTrace):
-    """Java `JNIAI.getAction` + `issueSafe` for GridNet rows (spec §5.1–5.5).
+    """Java `JNIAI.getAction` + `issueSafe` for one player's GridNet rows; see
+    `issue_agent_players`."""
+    return issue_agent_players(params, state, ((player, action),), trace)
 
-    The decoder walks the player's idle units in cell order (`y*Wp + x` orders cells as Java's
+
+def issue_agent_players(params: GameParams, state: GameState, players, trace: IssueTrace):
+    """Java `JNIAI.getAction` + `issueSafe` for GridNet rows (spec §5.1–5.5), for one player or
+    for both in issue order (`players`: `((player, AgentRows), ...)`, static).
+
+    The decoder walks a player's idle units in cell order (`y*Wp + x` orders cells as Java's
     `y*W + x` does); each row is decoded, and its reservation (valid or not: phantom
     reservations, C8) is tested against the accumulator of all pending reservations plus the
     rows accepted so far, with Java's asymmetric cost test (C9). An accepted row becomes its
@@ -128,7 +137,12 @@ def issue_agent_rows(params: GameParams, state: GameState, player, action: Agent
     storing changes no unit, so later rows are judged on the same board, and the insertion order
     is the decode order. A rejected row leaves its unit idle (NONE(1), not stored).
 
-    All per-unit work happens in this loop, whose trip count is the number of idle units: a
+    With two players the second is decoded on the state holding the first one's assignments
+    (self-play, C11): its accumulator starts from the pending reservations plus the first
+    player's *stored* actions, without the first player's phantoms. Both run in one loop, the
+    second player's units ordered after the first's, so a step pays one loop, not two.
+
+    All per-unit work happens in that loop, whose trip count is the number of idle units: a
     step usually has a handful, while the slot table holds every cell of the map.
 
     `issue`'s conflict rule never fires for decoded rows: an accepted position is in no pending
@@ -136,42 +150,63 @@ def issue_agent_rows(params: GameParams, state: GameState, player, action: Agent
     holds every pending cost of that player (or there was none), so no pairwise test can fail.
     """
     n = params.num_slots
+    cells = state.occupancy.shape[0]
     big = jnp.iinfo(jnp.int32).max
     cell = state.y.astype(jnp.int32) * params.padded_width + state.x.astype(jnp.int32)
-    idle = state.alive & (state.owner == player) & ~state.busy
-    key = jnp.where(idle, cell, big)
-    reserved, acc_cost = pending_reservations(params, state)
+    owner = state.owner.astype(jnp.int32)
+    free = state.alive & ~state.busy
+    idle = [free & (owner == p) for p, _ in players]
+    # One key orders every unit to decode: the i-th player's units come after the earlier ones'.
+    key = jnp.full((n,), big, jnp.int32)
+    for i, mask in enumerate(idle):
+        key = jnp.where(mask, cell + i * cells, key)
+    first = players[0][0]
+    rows = jnp.stack([r.rows for _, r in players])
+    pending, pending_cost = pending_reservations(params, state)
     resources = state.player_resources
 
     def body(carry):
-        state, reserved, acc_cost, last = carry
+        state, own_pos, stored_pos, acc_first, acc_later, last = carry
         s = jnp.argmin(jnp.where(key > last, key, big))
-        c = key[s]  # the unit's cell
-        active = c < big  # False once this game has no idle unit left (batched loops)
-        units = rules.Units(unit_type=state.unit_type[s].astype(jnp.int32),
-                            owner=jnp.int32(player) + jnp.zeros((), jnp.int32),
+        k = key[s]
+        active = k < big  # False once this game has no idle unit left (batched loops)
+        phase = k // cells  # index into `players`
+        c = k % cells  # the unit's cell
+        player = jnp.where(phase == 0, first, players[-1][0])
+        units = rules.Units(unit_type=state.unit_type[s].astype(jnp.int32), owner=player,
                             x=c % params.padded_width, y=c // params.padded_width,
                             resources=state.resources[s])
-        row = action.rows[jnp.clip(c, 0, action.rows.shape[0] - 1)]
+        row = rows[jnp.clip(phase, 0, len(players) - 1), c]
         act = rules.decode_row(row, units.x, units.y)
         pos = rules.reserved_position(params, units.x, units.y, act)
         cost = jnp.where(jnp.arange(2) == player, rules.reserved_cost(params, act), 0)
-        ok = (~jnp.any((pos >= 0) & (reserved == pos))
-              & cost_consistent(cost, acc_cost, resources)) & active
+        # A player's own slots hold its accepted rows (phantoms included), the other slots what
+        # is stored; both start as the pending reservations.
+        seen = jnp.where(owner == player, own_pos, stored_pos)
+        acc = jnp.where(phase == 0, acc_first, acc_later)
+        ok = (~jnp.any((pos >= 0) & (seen == pos))
+              & cost_consistent(cost, acc, resources)) & active
         legal = rules.is_legal_units(params, state, units, act)
         duration = rules.eta(params, units.unit_type, act)
         final = rules.select_act(legal, act, rules.none_act(duration, act))
-        state = _store(params, state, s, final, state.next_seq + c, ok, duration)
-        reserved = reserved.at[jnp.where(ok, s, n)].set(pos, mode="drop")
-        return (state, reserved, acc_cost + jnp.where(ok, cost, 0), jnp.where(active, c, last))
+        state = _store(params, state, s, final, state.next_seq + k, ok, duration)
+        at = jnp.where(ok, s, n)
+        own_pos = own_pos.at[at].set(pos, mode="drop")
+        stored_pos = stored_pos.at[at].set(jnp.where(legal, pos, -1), mode="drop")
+        added = jnp.where(ok, cost, 0)
+        acc_first = acc_first + jnp.where(phase == 0, added, 0)
+        acc_later = acc_later + jnp.where(phase == 0, jnp.where(legal, added, 0), added)
+        return state, own_pos, stored_pos, acc_first, acc_later, jnp.where(active, k, last)
 
-    count = batch_max(jnp.sum(idle))
-    state, _, _, _ = jax.lax.fori_loop(
-        0, count, lambda i, c: body(c), (state, reserved, acc_cost, jnp.int32(-1)))
+    count = batch_max(sum(jnp.sum(mask) for mask in idle))
+    state = jax.lax.fori_loop(
+        0, count, lambda i, c: body(c),
+        (state, pending, pending, pending_cost, pending_cost, jnp.int32(-1)))[0]
     # The reward trace, read off the stored assignments rather than written in the loop (fewer
     # scatters per unit): an idle unit either got its validated row stored now, or was dropped
     # (NONE(1), not stored). Only validity makes a stored NONE last longer than the agent's
     # explicit NONE(-1).
+    idle = functools.reduce(jnp.logical_or, idle)
     stored = idle & state.busy
     issued = stored_act(state)
     issued_type = jnp.where(stored, issued.action_type, NONE)
@@ -189,8 +224,8 @@ def issue_agent_rows(params: GameParams, state: GameState, player, action: Agent
         dropped=trace.dropped | (idle & ~stored),
         invalid=trace.invalid | (stored & (issued.action_type == NONE)
                                  & (issued.duration != -1)))
-    # This issue's sequence numbers are next_seq + cell; jump past every cell for later issues.
-    return state.replace(next_seq=state.next_seq + state.occupancy.shape[0]), trace
+    # Sequence numbers were next_seq + key; jump past every key for later issues.
+    return state.replace(next_seq=state.next_seq + len(players) * cells), trace
 
 
 def issue_action_list(params: GameParams, state: GameState, player, action: ActionList,
