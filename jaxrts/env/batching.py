@@ -13,6 +13,7 @@ vmap it is the identity and the loops are still correct, just slower when batche
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 
 GAMES_AXIS = "jaxrts_games"
 
@@ -23,6 +24,12 @@ def batch_max(x):
         return jax.lax.pmax(x, GAMES_AXIS)
     except NameError:
         return x
+
+
+def batch_any(flag):
+    """`flag` or-ed over the games axis when it is bound, else `flag`: a predicate every game of
+    the batch agrees on, so a `lax.cond` on it really skips work instead of selecting."""
+    return batch_max(jnp.asarray(flag).astype(jnp.int32)) > 0
 
 
 def vmap_games(fn, in_axes=0, out_axes=0):

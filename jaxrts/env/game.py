@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxrts.env import issue as issue_lib
+from jaxrts.env.batching import batch_any
 from jaxrts.env.cycle import cycle
 from jaxrts.env.state import AgentRows, GameParams, GameState, StepInfo
 
@@ -91,9 +92,14 @@ def step(params: GameParams, state: GameState, action_p0, action_p1):
 
 
 def reset_where(params: GameParams, state: GameState, done) -> GameState:
-    """The map's initial state where `done`, else `state` (game-level reset for batched play)."""
-    fresh = init(params)
-    return jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, state)
+    """The map's initial state where `done`, else `state` (game-level reset for batched play).
+    Under `vmap_games` the select over the whole state is skipped on the (many) steps where no
+    game of the batch ends."""
+
+    def reset(state):
+        return jax.tree.map(lambda a, b: jnp.where(done, a, b), init(params), state)
+
+    return jax.lax.cond(batch_any(done), reset, lambda state: state, state)
 
 
 def step_and_reset(params: GameParams, state: GameState, action_p0, action_p1):
