@@ -181,3 +181,20 @@ def test_quick_start_main(tmp_path, capsys):
     assert "basesWorkers8x8A:" in out and "after 40 cycles" in out
     assert gif.stat().st_size > 0 and png.stat().st_size > 0
     assert main(["--map", "maps/nope.xml"]) == 2
+
+
+def test_batched_reset_resets_only_finished_games():
+    """Under `vmap_games` the reset is skipped unless some game ends; when one does, only it is
+    reset."""
+    ends = load_map("maps/4x4/baseOneWorkerMaxResources4x4.xml")  # no player-1 units
+    runs = load_map("maps/4x4/basesWorkers4x4.xml")
+    batch = stack_params([ends, runs, runs])
+    states = vmap_games(game.init)(batch)
+    idle = AgentRows(jnp.zeros((3, 16, 7), jnp.int32))
+    step = jax.jit(vmap_games(game.step_and_reset))
+    states, info = step(batch, states, idle, idle)
+    assert np.asarray(info.terminated).tolist() == [True, False, False]
+    assert np.asarray(states.time).tolist() == [0, 1, 1]
+    only_runs = stack_params([runs, runs, runs])
+    states, info = step(only_runs, vmap_games(game.init)(only_runs), idle, idle)
+    assert np.asarray(states.time).tolist() == [1, 1, 1] and not np.asarray(info.terminated).any()
