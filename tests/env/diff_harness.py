@@ -172,6 +172,32 @@ class _Tally:
                       dropped=self.dropped, invalid=self.invalid, cancelled=self.cancelled)
 
 
+def _replay(label: str, g, params, cycles: int, java_step) -> Result:
+    """Play `cycles` cycles (or to game over): `java_step(state)` advances the Java game one step
+    and returns the JAX actions `(a0, a1)` for the same step; the full state is compared after
+    every cycle."""
+    state = INIT(params)
+    _check(label, g, state, params)
+    tally = _Tally()
+    for _ in range(cycles):
+        a0, a1 = java_step(state)
+        state, info = STEP(params, state, a0, a1)
+        _check(label, g, state, params, info)
+        tally.add(g, info)
+        if g.gameover():
+            break
+    return tally.result(g)
+
+
+def _action_lists(label: str, g, state, capacity: int, *entry_lists):
+    """The recorded bot entries as `ActionList`s on the pre-step JAX board."""
+    try:
+        return tuple(oracle.action_list_from_java(e, state, capacity) for e in entry_lists)
+    except ValueError as e:
+        raise AssertionError(f"{label}: cycle {g.time - 1} (pre-step): bot entries do not "
+                             f"match the JAX board: {e}") from None
+
+
 def play_selfplay(map_path: str, seed: int, cycles: int, policy0: str = "masked",
                   policy1: str = "masked", pad: tuple[int, int] | None = None,
                   utt_version: int = 1, max_units=None) -> Result:
@@ -183,20 +209,15 @@ def play_selfplay(map_path: str, seed: int, cycles: int, policy0: str = "masked"
     board = _board(params)
     rng = np.random.default_rng(seed)
     g = oracle.JavaGame(java_map_path(map_path), utt_version=utt_version)
-    state = INIT(params)
-    _check(label, g, state, params)
-    tally = _Tally()
-    for _ in range(cycles):
+
+    def java_step(state):
         m0, m1 = g.masks(0), g.masks(1)  # both on the pre-step state, as gym's agent sees them
         j0, x0 = board.rows(policy0, rng, m0)
         j1, x1 = board.rows(policy1, rng, m1)
         g.step_selfplay(j0, j1)
-        state, info = STEP(params, state, x0, x1)
-        _check(label, g, state, params, info)
-        tally.add(g, info)
-        if g.gameover():
-            break
-    return tally.result(g)
+        return x0, x1
+
+    return _replay(label, g, params, cycles, java_step)
 
 
 def play_vs_bot(map_path: str, bot_name: str, seed: int, cycles: int,
@@ -206,56 +227,32 @@ def play_vs_bot(map_path: str, bot_name: str, seed: int, cycles: int,
              + (f" pad={pad}" if pad else ""))
     params = params_for(map_path, pad)
     board = _board(params)
-    capacity = params.num_slots
     rng = np.random.default_rng(seed)
     oracle.seed_java_random(seed)
     g = oracle.JavaGame(java_map_path(map_path))
     bot = oracle.make_bot(bot_name, g.utt)
-    state = INIT(params)
-    _check(label, g, state, params)
-    tally = _Tally()
-    for _ in range(cycles):
+
+    def java_step(state):
         j0, x0 = board.rows(policy0, rng, g.masks(0))
         entries = g.step_vs_bot(j0, bot)
-        try:
-            a1 = oracle.action_list_from_java(entries, state, capacity)
-        except ValueError as e:
-            raise AssertionError(f"{label}: cycle {g.time - 1} (pre-step): bot entries do not "
-                                 f"match the JAX board: {e}") from None
-        state, info = STEP(params, state, x0, a1)
-        _check(label, g, state, params, info)
-        tally.add(g, info)
-        if g.gameover():
-            break
-    return tally.result(g)
+        return (x0,) + _action_lists(label, g, state, params.num_slots, entries)
+
+    return _replay(label, g, params, cycles, java_step)
 
 
 def play_bots(map_path: str, bot0: str, bot1: str, cycles: int, seed: int = 0) -> Result:
     """Both players Java bots (`tests.Experimenter`'s loop), both fed to JAX as `ActionList`s."""
     label = f"bots map={map_id(map_path)} p0={bot0} p1={bot1} seed={seed}"
     params = params_for(map_path)
-    capacity = params.num_slots
     oracle.seed_java_random(seed)
     g = oracle.JavaGame(java_map_path(map_path))
     b0, b1 = oracle.make_bot(bot0, g.utt), oracle.make_bot(bot1, g.utt)
-    state = INIT(params)
-    _check(label, g, state, params)
-    tally = _Tally()
-    for _ in range(cycles):
+
+    def java_step(state):
         e0, e1 = g.step_bots(b0, b1)
-        view = state
-        try:
-            a0 = oracle.action_list_from_java(e0, view, capacity)
-            a1 = oracle.action_list_from_java(e1, view, capacity)
-        except ValueError as e:
-            raise AssertionError(f"{label}: cycle {g.time - 1} (pre-step): bot entries do not "
-                                 f"match the JAX board: {e}") from None
-        state, info = STEP(params, state, a0, a1)
-        _check(label, g, state, params, info)
-        tally.add(g, info)
-        if g.gameover():
-            break
-    return tally.result(g)
+        return _action_lists(label, g, state, params.num_slots, e0, e1)
+
+    return _replay(label, g, params, cycles, java_step)
 
 
 __all__ = ["BENCHMARK_MAPS", "INIT", "POLICIES", "ROW_HIGH", "SMALL_MAPS", "STEP", "Result",
