@@ -15,7 +15,8 @@ import jax.numpy as jnp
 
 from jaxrts.env import rules
 from jaxrts.env.batching import batch_max
-from jaxrts.env.state import ATTACK, HARVEST, MOVE, PRODUCE, RETURN, GameParams, GameState
+from jaxrts.env.state import (ATTACK, HARVEST, MOVE, NONE, PRODUCE, RETURN, GameParams,
+                              GameState)
 
 _BIG = jnp.iinfo(jnp.int32).max
 
@@ -108,6 +109,13 @@ def cycle(params: GameParams, state: GameState):
     and whether a produce found no free slot (see `maps.load_map`'s `max_units`)."""
     state = state.replace(time=state.time + 1)
     ready = state.busy & (state.action_start + state.action_duration <= state.time)
+    # A ready NONE does nothing when it executes, and nothing reads another unit's pending
+    # assignment during the cycle, so all of them leave at once; only the others need the
+    # sequential loop (most ready actions are NONEs: invalid rows, explicit no-ops, the
+    # abstraction bots' NONE(10) fillers), which halves its batched trip count.
+    waits = ready & (state.action_type == NONE)
+    ready = ready & ~waits
+    state = state.replace(busy=state.busy & ~waits)
     spawnable = ~state.alive
 
     def body(_, carry):
