@@ -169,7 +169,11 @@ def is_legal_units(params: GameParams, state: GameState, units: Units, act: Act)
     t = act.action_type
     dir_ok = (act.direction >= 0) & (act.direction < NUM_DIRS)
     nx, ny = neighbour(units.x, units.y, act.direction)
-    nb = code_at(params, state, nx, ny)
+    # Every action type looks at one cell only (the attack target, or the neighbour in its
+    # direction), so one lookup serves them all.
+    is_attack = t == ATTACK
+    nb = code_at(params, state, jnp.where(is_attack, act.target_x, nx),
+                 jnp.where(is_attack, act.target_y, ny))
     nb_type = jnp.maximum(nb, 0) // 4
     nb_owner = jnp.maximum(nb, 0) % 4 - 1
     free = dir_ok & (nb == EMPTY)
@@ -184,8 +188,8 @@ def is_legal_units(params: GameParams, state: GameState, units: Units, act: Act)
     ptype = jnp.clip(act.produce_type, 0, NUM_TYPES - 1)
     produce_ok = (ptype_ok & produces_type(params, ut, ptype)
                   & (resources[jnp.clip(player, 0, 1)] >= by_type(utt.cost, ptype)) & free)
-    victim = code_at(params, state, act.target_x, act.target_y)
-    v_owner = jnp.maximum(victim, 0) % 4 - 1
+    victim = nb
+    v_owner = nb_owner
     dx = act.target_x - units.x
     dy = act.target_y - units.y
     r = by_type(utt.attack_range, ut)
