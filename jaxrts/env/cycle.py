@@ -117,10 +117,11 @@ def cycle(params: GameParams, state: GameState):
     ready = ready & ~waits
     state = state.replace(busy=state.busy & ~waits)
     spawnable = ~state.alive
+    seq = state.action_seq  # nothing is issued during the cycle
 
     def body(_, carry):
         state, remaining, spawnable, overflow = carry
-        s = jnp.argmin(jnp.where(remaining, state.action_seq, _BIG))
+        s = jnp.argmin(jnp.where(remaining, seq, _BIG))
         active = remaining[s]  # False once this game has run its ready set (batched loops)
         remaining = remaining.at[s].set(False)
         state, spawnable, full = _execute(params, state, s, spawnable, active)

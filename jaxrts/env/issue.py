@@ -151,13 +151,12 @@ def issue_agent_players(params: GameParams, state: GameState, players, trace: Is
     """
     n = params.num_slots
     cells = state.occupancy.shape[0]
-    big = jnp.iinfo(jnp.int32).max
     cell = state.y.astype(jnp.int32) * params.padded_width + state.x.astype(jnp.int32)
     owner = state.owner.astype(jnp.int32)
     free = state.alive & ~state.busy
     idle = [free & (owner == p) for p, _ in players]
     # One key orders every unit to decode: the i-th player's units come after the earlier ones'.
-    key = jnp.full((n,), big, jnp.int32)
+    key = jnp.full((n,), _BIG, jnp.int32)
     for i, mask in enumerate(idle):
         key = jnp.where(mask, cell + i * cells, key)
     first = players[0][0]
@@ -167,9 +166,9 @@ def issue_agent_players(params: GameParams, state: GameState, players, trace: Is
 
     def body(carry):
         state, own_pos, stored_pos, acc_first, acc_later, last = carry
-        s = jnp.argmin(jnp.where(key > last, key, big))
+        s = jnp.argmin(jnp.where(key > last, key, _BIG))
         k = key[s]
-        active = k < big  # False once this game has no idle unit left (batched loops)
+        active = k < _BIG  # False once this game has no idle unit left (batched loops)
         phase = k // cells  # index into `players`
         c = k % cells  # the unit's cell
         player = jnp.where(phase == 0, first, players[-1][0])

@@ -1,7 +1,7 @@
 """The per-action rules of MicroRTS 0.6.0, vectorised over any number of (unit, action) pairs.
 
 Each function takes `UnitAction`-like arrays (`Act`) and the acting slots and answers one of
-Java's questions: where is the unit at a cell (`unit_at`), is the cell free (`is_free`), how long
+Java's questions: where is the unit at a cell (`unit_at`), what stands on a cell (`code_at`), how long
 does the action take (`eta`, Java `UnitAction.ETA`), what does it reserve (`reserved_position`,
 `reserved_cost`, Java `UnitAction.resourceUsage`) and is it legal now (`is_legal`, Java
 `Unit.canExecuteAction` over `getUnitActions`). Nothing here changes the state.
@@ -80,13 +80,6 @@ def unit_at(params: GameParams, state: GameState, x, y):
     """Java `pgs.getUnitAt(x, y)`: the slot standing on the cell, or -1 (also off the board)."""
     return state.occupancy.at[flat_cell(params, x, y)].get(mode="fill", fill_value=-1
                                                            ).astype(jnp.int32)
-
-
-def is_free(params: GameParams, state: GameState, x, y):
-    """Java `PhysicalGameState.free(x, y)` on the gym path: on the board, terrain 0, no unit."""
-    terrain = params.terrain.reshape(-1).at[flat_cell(params, x, y)].get(mode="fill",
-                                                                         fill_value=1)
-    return on_board(params, x, y) & (terrain == 0) & (unit_at(params, state, x, y) < 0)
 
 
 def neighbour(x, y, direction):

@@ -109,8 +109,3 @@ def unit_type_table(version: int = 1) -> UnitTypeTable:
             f"got {version!r}; version 3 draws damage from an unseeded Java Random and is not "
             f"reproducible")
     return UnitTypeTable(**{k: jnp.asarray(v) for k, v in _build(overrides).items()})
-
-
-def max_attack_range(utt: UnitTypeTable) -> int:
-    """`UnitTypeTable.getMaxAttackRange()`; 3 in v1/v2. Fixes the 7x7 attack window of actions."""
-    return int(np.max(np.asarray(utt.attack_range)))
