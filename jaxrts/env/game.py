@@ -66,6 +66,19 @@ def game_over_and_winner(state: GameState):
     return over, winner.astype(jnp.int8)
 
 
+def _finish(params: GameParams, state: GameState, trace: issue_lib.IssueTrace):
+    """One `cycle()` after both players were issued, then game over and the `StepInfo`."""
+    state, overflow = cycle(params, state)
+    over, winner = game_over_and_winner(state)
+    info = StepInfo(
+        issued_type=trace.issued_type, issued_produce_type=trace.issued_produce_type,
+        issued_target_x=trace.issued_target_x, issued_target_y=trace.issued_target_y,
+        dropped=trace.dropped, invalid=trace.invalid, cancelled=trace.cancelled,
+        game_over=over, winner=winner, terminated=over,
+        truncated=~over & (state.time >= params.max_cycles), slot_overflow=overflow)
+    return state, info
+
+
 def step(params: GameParams, state: GameState, action_p0, action_p1):
     """One env step: issue player 0, issue player 1, one cycle. Returns `(state, StepInfo)`.
 
@@ -80,15 +93,35 @@ def step(params: GameParams, state: GameState, action_p0, action_p1):
     else:
         state, trace = issue_lib.issue(params, state, 0, action_p0, trace)
         state, trace = issue_lib.issue(params, state, 1, action_p1, trace)
-    state, overflow = cycle(params, state)
-    over, winner = game_over_and_winner(state)
-    info = StepInfo(
-        issued_type=trace.issued_type, issued_produce_type=trace.issued_produce_type,
-        issued_target_x=trace.issued_target_x, issued_target_y=trace.issued_target_y,
-        dropped=trace.dropped, invalid=trace.invalid, cancelled=trace.cancelled,
-        game_over=over, winner=winner, terminated=over,
-        truncated=~over & (state.time >= params.max_cycles), slot_overflow=overflow)
-    return state, info
+    return _finish(params, state, trace)
+
+
+NO_PLAYER = -2  # a player id that owns no unit: issuing rows for it does nothing
+
+
+def step_seated(params: GameParams, state: GameState, learner: AgentRows, opponent,
+                learner_seat):
+    """`step` with the learner's rows on seat `learner_seat` (traced: 0 or 1, may differ
+    between the games of a batch) and the opponent's action (rows or a bot's list) on the other.
+
+    Player 0 is always issued first, whoever sits there: with rows on both seats this is the
+    self-play order; against a bot list, the learner's rows are issued before the list on seat 0
+    and after it on seat 1. Because the seat is traced, the learner's rows are issued in both
+    places, once for a player id that owns no unit (`NO_PLAYER`), whose decode loop has no
+    iterations, so a batch mixing seats pays only for the units that really decode.
+    """
+    seat = jnp.asarray(learner_seat, jnp.int32)
+    if isinstance(opponent, AgentRows):
+        rows0 = jnp.where(seat == 0, learner.rows, opponent.rows)
+        rows1 = jnp.where(seat == 0, opponent.rows, learner.rows)
+        return step(params, state, AgentRows(rows0), AgentRows(rows1))
+    trace = issue_lib.IssueTrace.empty(params.num_slots)
+    state, trace = issue_lib.issue(params, state, jnp.where(seat == 0, 0, NO_PLAYER), learner,
+                                   trace)
+    state, trace = issue_lib.issue(params, state, 1 - seat, opponent, trace)
+    state, trace = issue_lib.issue(params, state, jnp.where(seat == 1, 1, NO_PLAYER), learner,
+                                   trace)
+    return _finish(params, state, trace)
 
 
 def reset_where(params: GameParams, state: GameState, done) -> GameState:

@@ -32,6 +32,8 @@ from jaxrts.validation import compare, oracle
 # One jitted step for every test: jax caches one executable per (padded shape, action kinds).
 STEP = jax.jit(game.step)
 INIT = jax.jit(game.init)
+# The learner's rows on seat 1 against an opponent on seat 0 (the RL env's `step_seated`).
+STEP_LEARNER_P1 = jax.jit(lambda p, s, rows, opp: game.step_seated(p, s, rows, opp, 1))
 
 # Exclusive upper bounds of the 7 row components: type, 4 directions, produce type, attack cell.
 ROW_HIGH = np.array([6, 4, 4, 4, 4, 7, 49])
@@ -172,7 +174,7 @@ class _Tally:
                       dropped=self.dropped, invalid=self.invalid, cancelled=self.cancelled)
 
 
-def _replay(label: str, g, params, cycles: int, java_step) -> Result:
+def _replay(label: str, g, params, cycles: int, java_step, step=None) -> Result:
     """Play `cycles` cycles (or to game over): `java_step(state)` advances the Java game one step
     and returns the JAX actions `(a0, a1)` for the same step; the full state is compared after
     every cycle."""
@@ -181,7 +183,7 @@ def _replay(label: str, g, params, cycles: int, java_step) -> Result:
     tally = _Tally()
     for _ in range(cycles):
         a0, a1 = java_step(state)
-        state, info = STEP(params, state, a0, a1)
+        state, info = (step or STEP)(params, state, a0, a1)
         _check(label, g, state, params, info)
         tally.add(g, info)
         if g.gameover():
@@ -255,6 +257,31 @@ def play_bots(map_path: str, bot0: str, bot1: str, cycles: int, seed: int = 0) -
     return _replay(label, g, params, cycles, java_step)
 
 
-__all__ = ["BENCHMARK_MAPS", "INIT", "POLICIES", "ROW_HIGH", "SMALL_MAPS", "STEP", "Result",
+def play_learner_p1_vs_bot(map_path: str, bot_name: str, seed: int, cycles: int) -> Result:
+    """The learner's rows on player 1 against a Java bot on player 0 (an order Java's bot env
+    never plays): both decide on the pre-issue state, the bot's list is issued first, then the
+    rows are decoded on the state holding it. JAX plays it with `game.step_seated(seat=1)`."""
+    label = f"learner-p1 map={map_id(map_path)} bot={bot_name} seed={seed}"
+    params = params_for(map_path)
+    board = _board(params)
+    rng = np.random.default_rng(seed)
+    oracle.seed_java_random(seed)
+    g = oracle.JavaGame(java_map_path(map_path))
+    bot = oracle.make_bot(bot_name, g.utt)
+
+    def java_step(state):
+        j1, x1 = board.rows("masked", rng, g.masks(1))
+        pa0, entries = g.bot_action(bot, 0)
+        g.issue(pa0)
+        g.issue(g.agent_action(1, j1))
+        if g.cycle():
+            bot.gameOver(g.gs.winner())
+        (opp,) = _action_lists(label, g, state, params.num_slots, entries)
+        return x1, opp
+
+    return _replay(label, g, params, cycles, java_step, step=STEP_LEARNER_P1)
+
+
+__all__ = ["play_learner_p1_vs_bot", "BENCHMARK_MAPS", "INIT", "POLICIES", "ROW_HIGH", "SMALL_MAPS", "STEP", "Result",
            "java_map_path", "map_id", "masked_rows", "params_for", "play_bots", "play_selfplay",
            "play_vs_bot", "random_rows"]

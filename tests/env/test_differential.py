@@ -136,6 +136,16 @@ def test_vs_bot(map_path, bot, seed):
     assert r.cycles == CYCLES or r.gameover
 
 
+@pytest.mark.parametrize("map_path,bot", [(MAP8, "workerRushAI"), (BARRACKS16, "lightRushAI")],
+                         ids=["8x8-workerRush", "barracks16-lightRush"])
+def test_learner_on_p1_vs_bot_on_p0(map_path, bot):
+    """The RL env's learner seat 1 against a bot on seat 0: the bot's list issued first, the
+    learner's rows decoded after it, both chosen on the pre-issue state (FIDELITY.md)."""
+    r = H.play_learner_p1_vs_bot(map_path, bot, 7, CYCLES)
+    print(r)
+    assert r.cycles == CYCLES or r.gameover
+
+
 def test_vs_bot_cancel_both():
     """A bot-env game in which agent and bot claim one cell in the same cycle (CANCEL_BOTH,
     spec C10): this seed is kept because its game contains such conflicts."""

@@ -14,7 +14,7 @@ from jaxrts.env.batching import vmap_games
 from jaxrts.env.maps import MapError, load_map, stack_params
 from jaxrts.env.rules import check_rows
 from jaxrts.env.sampling import rows_from_bits, uniform_rows
-from jaxrts.env.state import AgentRows
+from jaxrts.env.state import ActionList, AgentRows
 from jaxrts.validation.compare import canonical_from_jax, first_difference
 
 MAP8 = "maps/8x8/basesWorkers8x8A.xml"
@@ -198,3 +198,51 @@ def test_batched_reset_resets_only_finished_games():
     only_runs = stack_params([runs, runs, runs])
     states, info = step(only_runs, vmap_games(game.init)(only_runs), idle, idle)
     assert np.asarray(states.time).tolist() == [1, 1, 1] and not np.asarray(info.terminated).any()
+
+
+def test_step_seated_issues_player_0_first_whoever_sits_there(p8):
+    """`step_seated`: the learner on seat 0 is `step(learner, opponent)`, on seat 1
+    `step(opponent, learner)`, for an opponent sending rows (self-play order) and one sending a
+    bot list; a vmapped batch mixing both seats plays each game as its own seat does."""
+    n = p8.num_slots
+    state0 = game.init(p8)
+    keys = jax.random.split(jax.random.PRNGKey(3), 40)
+    seated = jax.jit(game.step_seated)
+    plain = jax.jit(game.step)
+
+    def bot_list(state, player):
+        # Every idle unit of `player` tries to move right: a stand-in opponent whose list
+        # order is the slot order.
+        idle = state.alive & ~state.busy & (state.owner == player)
+        unit = jnp.where(idle, jnp.arange(n), -1).astype(jnp.int32)
+        z = jnp.zeros((n,), jnp.int32)
+        return ActionList(unit=unit, action_type=z + 1, direction=z + 1, produce_type=z,
+                          target_x=z, target_y=z, duration=z)
+
+    for seat in (0, 1):
+        s_seated = s_plain = state0
+        for k in keys:
+            k1, k2 = jax.random.split(k)
+            cells = p8.padded_height * p8.padded_width
+            learner, rows_opp = uniform_rows(k1, cells), uniform_rows(k2, cells)
+            opp = rows_opp if seat == 0 else bot_list(s_seated, 0)
+            s_seated, i_seated = seated(p8, s_seated, learner, opp, seat)
+            a = (learner, opp) if seat == 0 else (opp, learner)
+            s_plain, i_plain = plain(p8, s_plain, *a)
+            assert first_difference(canonical_from_jax(s_plain, p8),
+                                    canonical_from_jax(s_seated, p8)) is None
+            np.testing.assert_array_equal(np.asarray(i_plain.issued_type),
+                                          np.asarray(i_seated.issued_type))
+
+    # A batch mixing seats against a bot list: each game equals its seat's plain step.
+    rows = jax.vmap(lambda k: uniform_rows(k, p8.padded_height * p8.padded_width))(keys[:2])
+    states = jax.tree.map(lambda a: jnp.stack([a, a]), state0)
+    lists = jax.vmap(bot_list)(states, jnp.array([1, 0]))
+    out, _ = vmap_games(lambda s, r, l, seat: game.step_seated(p8, s, r, l, seat))(
+        states, rows, lists, jnp.array([0, 1]))
+    for g, seat in enumerate((0, 1)):
+        r = AgentRows(rows.rows[g])
+        l = jax.tree.map(lambda a: a[g], lists)
+        ref, _ = plain(p8, state0, *((r, l) if seat == 0 else (l, r)))
+        got = jax.tree.map(lambda a: a[g], out)
+        assert first_difference(canonical_from_jax(ref, p8), canonical_from_jax(got, p8)) is None
