@@ -1,0 +1,171 @@
+"""Shared engine queries of the scripted bots (spec microrts-bots.md §7, P1–P11), vectorised.
+
+Every tie a Java bot breaks is broken by unit-list order (`pgs.units`), which is the ascending
+`creation_key` of the alive slots; `first_min` is the one place that rule lives. Cells are the
+padded flat index `y*Wp + x` (as `GameState.occupancy`); padded cells hold terrain 1 and so are
+never free.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from jaxrts.env import issue as issue_lib
+from jaxrts.env import rules
+from jaxrts.env.state import DIR_DX, DIR_DY, MOVE, PRODUCE, GameParams, GameState
+from jaxrts.env.units import RESOURCE
+
+BIG = jnp.iinfo(jnp.int32).max
+
+
+def first_min(valid, value, ckey):
+    """Java's `if (best == null || v < bestV)` scan over the unit list: over the last axis, the
+    index of the smallest `value` among `valid` entries, ties to the smallest creation key (the
+    earliest in unit order). Returns `(index, exists, value)`; `index` is 0 when nothing is valid."""
+    v = jnp.where(valid, value, BIG)
+    m = jnp.min(v, axis=-1, keepdims=True)
+    idx = jnp.argmin(jnp.where(valid & (v == m), ckey, BIG), axis=-1).astype(jnp.int32)
+    return idx, jnp.any(valid, axis=-1), m[..., 0]
+
+
+def unit_xy(state: GameState):
+    return state.x.astype(jnp.int32), state.y.astype(jnp.int32)
+
+
+def d1_matrix(state: GameState):
+    """`(N, N)` Manhattan distances between every pair of slots (row = from, column = to)."""
+    x, y = unit_xy(state)
+    return jnp.abs(x[:, None] - x[None, :]) + jnp.abs(y[:, None] - y[None, :])
+
+
+def closest_units(state: GameState, target_mask):
+    """For every slot (row): the first-min-d1 slot among `target_mask` (unit order ties),
+    `(index (N,), exists (N,))`. `target_mask` is `(N,)` (the same candidates for every row) or
+    `(N, N)`."""
+    mask = jnp.broadcast_to(target_mask, (state.alive.shape[0],) * 2)
+    idx, exists, _ = first_min(mask, d1_matrix(state), state.creation_key[None, :])
+    return idx, exists
+
+
+def ckey_at(state: GameState, slot):
+    return state.creation_key[jnp.clip(slot, 0, state.alive.shape[0] - 1)]
+
+
+def is_alive_ref(state: GameState, slot, ckey):
+    """Is the unit that was in `slot` with creation key `ckey` still alive? (Slots are reused by
+    later produces, so a reference to a Java `Unit` is a slot plus its creation key.)"""
+    n = state.alive.shape[0]
+    s = jnp.clip(slot, 0, n - 1)
+    return (slot >= 0) & state.alive[s] & (state.creation_key[s] == ckey)
+
+
+def occupied(params: GameParams, state: GameState):
+    """`(Hp*Wp,)` bool: a wall, padding or a unit on the cell (`!pgs.free`)."""
+    return (params.terrain.reshape(-1) != 0) | (state.occupancy >= 0)
+
+
+def pending_targets(params: GameParams, state: GameState):
+    """`(Hp*Wp,)` bool: the destination of an in-progress MOVE or PRODUCE of any unit."""
+    size = state.occupancy.shape[0]
+    t = state.action_type.astype(jnp.int32)
+    x, y = unit_xy(state)
+    nx, ny = rules.neighbour(x, y, state.action_dir.astype(jnp.int32))
+    mark = state.alive & state.busy & ((t == MOVE) | (t == PRODUCE))
+    cell = jnp.where(mark, rules.flat_cell(params, nx, ny), size)
+    return jnp.zeros((size,), bool).at[cell].set(True, mode="drop")
+
+
+def gs_free(params: GameParams, state: GameState):
+    """Java `GameState.free(x, y)` for every cell: no wall, no unit, and not the target of an
+    in-progress MOVE/PRODUCE (the A* obstacle notion and `Train`'s direction test)."""
+    return ~occupied(params, state) & ~pending_targets(params, state)
+
+
+def pgs_free(params: GameParams, state: GameState):
+    """Java `pgs.getAllFree()`: no wall, no unit (pending moves ignored; building placement)."""
+    return ~occupied(params, state)
+
+
+def reservations(params: GameParams, state: GameState):
+    """Java `gs.getResourceUsage()`: the reserved position of each busy slot (the engine's raw
+    encoding, -1 for none) and the reserved produce cost per player."""
+    return issue_lib.pending_reservations(params, state)
+
+
+def position_free_of(pos, positions):
+    """`pos` (raw encoding, -1 = reserves nothing) is in none of `positions`."""
+    return (pos < 0) | ~jnp.any(positions == pos)
+
+
+def cost_ok_against(new_cost, base_cost, player, stock):
+    """Java `ResourceUsage.consistentWith(another)` cost part with `another`'s cost `new_cost`
+    for `player` (skipped when 0): `base + new <= stock`."""
+    total = base_cost[player] + new_cost
+    return (new_cost == 0) | (total <= 0) | (total <= stock)
+
+
+def ring_order(params: GameParams, dx, dy):
+    """`(Hp*Wp,)` int32: the visit rank of each cell in `findBuildingPosition`'s ring search
+    around (dx, dy) (BIG for cells never visited: the centre, off-board cells). Ring l = 1, 2, ...
+    visits the row above (x ascending), the column to the right (y ascending), the row below,
+    the column to the left; a corner takes its first visit."""
+    hp, wp = params.padded_height, params.padded_width
+    c = jnp.arange(hp * wp, dtype=jnp.int32)
+    x, y = c % wp, c // wp
+    ax, ay = x - dx, y - dy
+    ring = jnp.maximum(jnp.abs(ax), jnp.abs(ay))
+    side = 2 * ring + 1
+    big = 4 * (2 * max(hp, wp) + 1)
+    cand = jnp.stack([
+        jnp.where(ay == -ring, ax + ring, BIG),
+        jnp.where(ax == ring, side + ay + ring, BIG),
+        jnp.where(ay == ring, 2 * side + ax + ring, BIG),
+        jnp.where(ax == -ring, 3 * side + ay + ring, BIG)])
+    within = jnp.min(cand, axis=0)
+    maxl = jnp.maximum(params.width, params.height) - 1
+    ok = rules.on_board(params, x, y) & (ring >= 1) & (ring <= maxl)
+    return jnp.where(ok, ring * big + within, BIG)
+
+
+def find_building_position(params: GameParams, state: GameState, dx, dy, reserved_cells):
+    """Java `findBuildingPosition(reserved, dx, dy)`: the first `pgs`-free cell of the ring search
+    not in `reserved_cells` (`(Hp*Wp,)` bool). Returns `(x, y)` on the true board, or Java's
+    `(-1 % W, -1 / W) = (-1, 0)` when no cell is free."""
+    wp = params.padded_width
+    key = jnp.where(pgs_free(params, state) & ~reserved_cells, ring_order(params, dx, dy), BIG)
+    c = jnp.argmin(key).astype(jnp.int32)
+    found = key[c] < BIG
+    return jnp.where(found, c % wp, -1), jnp.where(found, c // wp, 0)
+
+
+def train_direction(params: GameParams, state: GameState, slot, product, free_cells):
+    """`Train.execute`'s direction: among UP, RIGHT, DOWN, LEFT on the board and `gs`-free
+    (`free_cells`), the first with the strictly best score, score = -(min d1 from the cell to any
+    Resource) for a harvester product, else -(min d1 to any unit of another player); 0 when no
+    such unit exists. -1 when no direction is free."""
+    utt = params.utt
+    x, y = unit_xy(state)
+    ux, uy = x[slot], y[slot]
+    player = state.owner[slot].astype(jnp.int32)
+    harvester = rules.by_type(utt.can_harvest, product)
+    owner = state.owner.astype(jnp.int32)
+    ut = state.unit_type.astype(jnp.int32)
+    targets = state.alive & jnp.where(harvester, ut == RESOURCE, (owner >= 0) & (owner != player))
+    best_dir, best_score = jnp.int32(-1), jnp.int32(0)
+    for d in range(4):
+        nx, ny = ux + DIR_DX[d], uy + DIR_DY[d]
+        ok = rules.on_board(params, nx, ny) & free_cells[rules.flat_cell(params, nx, ny) % free_cells.shape[0]]
+        dist = jnp.where(targets, jnp.abs(x - nx) + jnp.abs(y - ny), BIG)
+        score = jnp.where(jnp.any(targets), -jnp.min(dist), 0)
+        take = ok & ((best_dir < 0) | (score > best_score))
+        best_dir = jnp.where(take, d, best_dir)
+        best_score = jnp.where(take, score, best_score)
+    return best_dir
+
+
+def neighbour_direction(ux, uy, tx, ty):
+    """The direction d (checked UP, RIGHT, DOWN, LEFT) with (tx, ty) = (ux, uy) + offset(d), or -1."""
+    out = jnp.int32(-1)
+    for d in (3, 2, 1, 0):  # reversed so that the earliest match wins
+        out = jnp.where((tx == ux + DIR_DX[d]) & (ty == uy + DIR_DY[d]), d, out)
+    return out
