@@ -1,0 +1,498 @@
+"""The round-robin runner: every pair of agents on every map, sides alternating, the games of a
+matchup vmapped in JAX; results appended to a CSV as games finish, resumable without replaying.
+
+Schedule. For each map and each unordered pair `(a, b)` (config order, `a` first), the matchup's
+`games_per_matchup` games alternate seats: even game indices put `a` on player 0, odd ones `b`, so
+every ordered pair is played equally often. The even games are one vmapped batch, the odd games
+another; both run the same compiled program.
+
+One program per map and per pair of action kinds. The game loop is compiled once per map (and
+per `(kind_p0, kind_p1)`, "list" for bots, "rows" for networks) with every agent of the kind as a
+`lax.switch` branch; the matchup's agent indices are unbatched runtime arguments, so the switch
+really selects one policy per seat (no select over all bots) and a new matchup costs no compile.
+The loop runs in chunks of `chunk_steps` cycles (a `lax.while_loop` that also stops once every game
+of the batch has ended); between chunks the host appends the newly finished games to the CSV and
+advances the progress bar.
+
+Reproducibility. A game's random key is derived from the config seed and the game's identity (map
+name, the two agents' names in seat order, game index), never from its batch or position, so a
+game gives the same result whichever batch it is played in: an interrupted tournament resumes by
+playing only the games missing from the CSV. A Java agent's matchups run in the Java engine
+(`java_mode`), one game at a time, appended the same way.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import itertools
+import json
+import os
+import sys
+import time
+import zlib
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from jaxrts.tournament.config import ConfigError, TournamentConfig, map_stem
+
+__all__ = ["CSV_FIELDS", "GameRecord", "Progress", "read_results", "run_tournament", "schedule",
+           "game_key_data", "Tournament"]
+
+CSV_FIELDS = ("map", "agent_a", "agent_b", "game", "agent_p0", "agent_p1", "winner",
+              "winner_agent", "cycles", "terminated", "backend")
+RESULTS_FILE = "results.csv"
+CONFIG_COPY = "tournament_config.json"
+# Fields that change what a game's result is: a resumed run must agree on them.
+_GAME_FIELDS = ("seed", "sampling", "utt_version")
+
+
+@dataclasses.dataclass(frozen=True)
+class GameRecord:
+    """One finished game. `winner`: the winning seat (0/1) or -1 for a draw (a game reaching the
+    cycle limit included); `cycles`: the game's length; `terminated`: it ended by elimination."""
+
+    map: str
+    agent_a: str
+    agent_b: str
+    game: int
+    agent_p0: str
+    agent_p1: str
+    winner: int
+    winner_agent: str
+    cycles: int
+    terminated: bool
+    backend: str
+
+    @property
+    def key(self) -> tuple:
+        return (self.map, self.agent_a, self.agent_b, self.game)
+
+    def row(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["terminated"] = int(self.terminated)
+        return d
+
+    @classmethod
+    def from_row(cls, row: dict) -> "GameRecord":
+        return cls(map=row["map"], agent_a=row["agent_a"], agent_b=row["agent_b"],
+                   game=int(row["game"]), agent_p0=row["agent_p0"], agent_p1=row["agent_p1"],
+                   winner=int(row["winner"]), winner_agent=row["winner_agent"],
+                   cycles=int(row["cycles"]), terminated=bool(int(row["terminated"])),
+                   backend=row["backend"])
+
+
+def make_record(map_name, a, b, game, p0, p1, winner, cycles, terminated, backend) -> GameRecord:
+    winner = int(winner)
+    return GameRecord(map=map_name, agent_a=a, agent_b=b, game=int(game), agent_p0=p0,
+                      agent_p1=p1, winner=winner,
+                      winner_agent="draw" if winner < 0 else (p0 if winner == 0 else p1),
+                      cycles=int(cycles), terminated=bool(terminated), backend=backend)
+
+
+def schedule(config: TournamentConfig) -> list[tuple[str, str, str, int, str, str]]:
+    """Every game of the tournament: `(map, agent_a, agent_b, game, agent_p0, agent_p1)`."""
+    out = []
+    for m in config.maps:
+        stem = map_stem(m)
+        for a, b in itertools.combinations(config.agent_names, 2):
+            for g in range(config.games_per_matchup):
+                p0, p1 = (a, b) if g % 2 == 0 else (b, a)
+                out.append((stem, a, b, g, p0, p1))
+    return out
+
+
+def game_key_data(seed: int, map_name: str, p0: str, p1: str, game: int) -> np.ndarray:
+    """The `jax.random` key data of one game (uint32[2]), from its identity only."""
+    h = zlib.crc32(f"{map_name}\0{p0}\0{p1}\0{game}".encode())
+    return np.array([np.uint32(seed & 0xFFFFFFFF), np.uint32(h)], dtype=np.uint32)
+
+
+def read_results(path: str | Path) -> list[GameRecord]:
+    """The records of a results CSV (none if it does not exist). A last line cut short by an
+    interruption is ignored."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    out = []
+    with path.open(newline="") as f:
+        for row in csv.DictReader(f):
+            try:
+                out.append(GameRecord.from_row(row))
+            except (KeyError, TypeError, ValueError):
+                continue
+    return out
+
+
+class _CsvSink:
+    """Appends records to the results CSV, flushed to disk after each batch of rows."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.exists() and path.stat().st_size > 0:
+            with path.open("rb") as f:  # an interrupted write may leave a partial last line
+                f.seek(-1, os.SEEK_END)
+                if f.read(1) != b"\n":
+                    with path.open("a") as g:
+                        g.write("\n")
+        new = not path.exists() or path.stat().st_size == 0
+        self.f = path.open("a", newline="")
+        self.w = csv.DictWriter(self.f, fieldnames=CSV_FIELDS)
+        if new:
+            self.w.writeheader()
+            self.f.flush()
+
+    def write(self, records: Iterable[GameRecord]) -> None:
+        for r in records:
+            self.w.writerow(r.row())
+        self.f.flush()
+        os.fsync(self.f.fileno())
+
+    def close(self):
+        self.f.close()
+
+
+class Progress:
+    """A dependency-free progress bar on stderr (a line per update when not a terminal)."""
+
+    def __init__(self, total: int, done: int = 0, stream=None, width: int = 30):
+        self.total, self.done, self.width = total, done, width
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.t0 = time.monotonic()
+        self.start = done
+
+    def update(self, n: int, desc: str = "") -> None:
+        self.done += n
+        frac = self.done / self.total if self.total else 1.0
+        bar = "#" * int(frac * self.width)
+        rate = (self.done - self.start) / max(time.monotonic() - self.t0, 1e-9)
+        line = (f"[{bar:<{self.width}}] {self.done}/{self.total} games "
+                f"({rate:.2f}/s) {desc}")
+        if self.tty:
+            self.stream.write("\r" + line[:160].ljust(160))
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# ------------------------------------------------------------------------------------------------
+# The JAX game loop
+
+class _Program:
+    """The compiled game loop of one map for one pair of action kinds (see the module doc)."""
+
+    def __init__(self, params, agents0, agents1, chunk_steps: int, trace: bool):
+        import jax
+
+        self.params = params
+        self.agents0, self.agents1 = tuple(agents0), tuple(agents1)
+        self.chunk_steps = int(chunk_steps)
+        self.trace = bool(trace)
+        self._pad0 = _action_capacity(params, self.agents0, 0)
+        self._pad1 = _action_capacity(params, self.agents1, 1)
+        self._init = jax.jit(self._init_impl)
+        self._chunk = jax.jit(self._chunk_impl)
+
+    # -- per game ----------------------------------------------------------------------------
+    def _policy(self, agents, pad, player, idx, key, state, states):
+        import jax
+
+        def branch(k):
+            def f(key, state, states):
+                action, new = agents[k].policy(key, self.params, state, states[k], player)
+                return _pad_action(action, pad), states[:k] + (new,) + states[k + 1:]
+            return f
+
+        if len(agents) == 1:
+            return branch(0)(key, state, states)
+        return jax.lax.switch(idx, [branch(k) for k in range(len(agents))], key, state, states)
+
+    def _init_impl(self, key_data):
+        import jax
+
+        from jaxrts.env import game
+
+        def one(kd):
+            state = game.init(self.params)
+            s0 = tuple(a.init_state(self.params, 0) for a in self.agents0)
+            s1 = tuple(a.init_state(self.params, 1) for a in self.agents1)
+            import jax.numpy as jnp
+
+            return {"state": state, "s0": s0, "s1": s1, "key": jax.random.wrap_key_data(kd),
+                    "done": jnp.zeros((), bool), "winner": jnp.full((), -1, jnp.int32),
+                    "cycles": jnp.zeros((), jnp.int32), "terminated": jnp.zeros((), bool)}
+
+        return jax.vmap(one)(key_data)
+
+    def _step_game(self, idx0, idx1, g):
+        import jax
+        import jax.numpy as jnp
+
+        from jaxrts.env import game
+
+        key, k0, k1 = jax.random.split(g["key"], 3)
+        a0, s0 = self._policy(self.agents0, self._pad0, 0, idx0, k0, g["state"], g["s0"])
+        a1, s1 = self._policy(self.agents1, self._pad1, 1, idx1, k1, g["state"], g["s1"])
+        state, info = game.step(self.params, g["state"], a0, a1)
+        end = info.terminated | info.truncated
+        newly = ~g["done"] & end
+        return {"state": state, "s0": s0, "s1": s1, "key": key, "done": g["done"] | end,
+                "winner": jnp.where(newly, info.winner.astype(jnp.int32), g["winner"]),
+                "cycles": jnp.where(newly, state.time, g["cycles"]),
+                "terminated": jnp.where(newly, info.terminated, g["terminated"])}
+
+    def _chunk_impl(self, carry, idx0, idx1):
+        import jax
+        import jax.numpy as jnp
+
+        from jaxrts.env.batching import vmap_games
+
+        step = vmap_games(lambda g: self._step_game(idx0, idx1, g))
+        if self.trace:
+            def body(c, _):
+                c = step(c)
+                s = c["state"]
+                snap = {k: getattr(s, k) for k in ("alive", "unit_type", "owner", "x", "y", "hp",
+                                                   "resources", "player_resources", "time")}
+                return c, snap
+            return jax.lax.scan(body, carry, None, length=self.chunk_steps)
+
+        def cond(c):
+            return (c[1] < self.chunk_steps) & ~jnp.all(c[0]["done"])
+
+        def body(c):
+            return step(c[0]), c[1] + 1
+
+        carry, _ = jax.lax.while_loop(cond, body, (carry, jnp.zeros((), jnp.int32)))
+        return carry, None
+
+    # -- host --------------------------------------------------------------------------------
+    def play(self, key_data: np.ndarray, idx0: int, idx1: int, on_finished):
+        """Play a batch of games to the end; `on_finished(indices, winner, cycles, terminated,
+        traces)` is called after each chunk with the games that ended in it."""
+        import jax
+        import jax.numpy as jnp
+
+        carry = self._init(jnp.asarray(key_data))
+        reported = np.zeros(len(key_data), bool)
+        snaps = []
+        i0, i1 = jnp.asarray(idx0, jnp.int32), jnp.asarray(idx1, jnp.int32)
+        while not reported.all():
+            carry, snap = self._chunk(carry, i0, i1)
+            if snap is not None:
+                snaps.append(jax.device_get(snap))
+            done = np.asarray(carry["done"])
+            new = np.nonzero(done & ~reported)[0]
+            if new.size:
+                traces = None
+                if self.trace:
+                    traces = {k: np.concatenate([s[k] for s in snaps]) for k in snaps[0]}
+                on_finished(new, np.asarray(carry["winner"])[new],
+                            np.asarray(carry["cycles"])[new],
+                            np.asarray(carry["terminated"])[new], traces)
+                reported[new] = True
+
+
+def _action_capacity(params, agents, player):
+    """The largest action-list length the agents of a seat emit (rows: None)."""
+    import jax
+
+    from jaxrts.env import game
+    from jaxrts.env.state import ActionList
+
+    caps = []
+    for a in agents:
+        state = jax.eval_shape(game.init, params)
+        bs = jax.eval_shape(lambda: a.init_state(params, player))
+        key = jax.eval_shape(lambda: jax.random.key(0))
+        out, _ = jax.eval_shape(lambda k, s, b: a.policy(k, params, s, b, player), key, state, bs)
+        if isinstance(out, ActionList):
+            caps.append(out.unit.shape[0])
+    return max(caps) if caps else None
+
+
+def _pad_action(action, capacity):
+    import jax.numpy as jnp
+
+    from jaxrts.env.state import ActionList
+
+    if not isinstance(action, ActionList):
+        return action
+    n = action.unit.shape[0]
+    fields = {}
+    for f in ("unit", "action_type", "direction", "produce_type", "target_x", "target_y",
+              "duration"):
+        v = getattr(action, f).astype(jnp.int32)
+        if n < capacity:
+            fill = -1 if f == "unit" else 0
+            v = jnp.concatenate([v, jnp.full((capacity - n,), fill, jnp.int32)])
+        fields[f] = v
+    return ActionList(**fields)
+
+
+# ------------------------------------------------------------------------------------------------
+# The tournament
+
+class Tournament:
+    """A validated config bound to its output directory: resumable runs and their records."""
+
+    def __init__(self, config: TournamentConfig, output_dir: str | Path | None = None):
+        self.config = config
+        self.out = Path(output_dir if output_dir is not None else config.output_dir)
+        self.results_path = self.out / RESULTS_FILE
+        self.jax_agents = {}
+        self.java_agents = {}
+        from jaxrts.tournament.agents import build_jax_agent
+
+        # Build every agent now: an agent that cannot be built fails before any game runs.
+        for spec in config.agents:
+            if spec.type == "java":
+                self.java_agents[spec.name] = spec
+            else:
+                self.jax_agents[spec.name] = build_jax_agent(spec, config.sampling)
+        self._check_previous()
+
+    def _check_previous(self):
+        prev = self.out / CONFIG_COPY
+        if not prev.exists():
+            return
+        old = json.loads(prev.read_text())
+        new = self.config.to_dict()
+        for f in _GAME_FIELDS:
+            if old.get(f) != new.get(f):
+                raise ConfigError(f"{f}: {self.out} holds results played with {f}="
+                                  f"{old.get(f)!r}, not {new.get(f)!r}; use another output_dir")
+        for m in self.config.maps:
+            stem = map_stem(m)
+            if stem in old.get("cycles", {}) and old["cycles"][stem] != self.config.cycles_for(m):
+                raise ConfigError(f"max_cycles.{stem}: {self.out} holds results with "
+                                  f"{old['cycles'][stem]} cycles, not {self.config.cycles_for(m)}")
+
+    def _save_config(self):
+        self.out.mkdir(parents=True, exist_ok=True)
+        d = self.config.to_dict()
+        prev = self.out / CONFIG_COPY
+        cycles = json.loads(prev.read_text()).get("cycles", {}) if prev.exists() else {}
+        cycles.update({map_stem(m): self.config.cycles_for(m) for m in self.config.maps})
+        d["cycles"] = cycles
+        prev.write_text(json.dumps(d, indent=2) + "\n")
+
+    def records(self) -> list[GameRecord]:
+        """The finished games of this tournament's schedule (other rows of the CSV ignored)."""
+        wanted = {(m, a, b, g) for m, a, b, g, _, _ in schedule(self.config)}
+        seen = {}
+        for r in read_results(self.results_path):
+            if r.key in wanted:
+                seen.setdefault(r.key, r)
+        return list(seen.values())
+
+    def pending(self) -> list[tuple]:
+        done = {r.key for r in self.records()}
+        return [s for s in schedule(self.config) if s[:4] not in done]
+
+    def run(self, progress: bool = True, stream=None) -> list[GameRecord]:
+        """Play every game not yet in the CSV; returns all the schedule's records."""
+        cfg = self.config
+        self._save_config()
+        todo = self.pending()
+        total = len(schedule(cfg))
+        bar = Progress(total, total - len(todo), stream=stream) if progress else None
+        sink = _CsvSink(self.results_path)
+        try:
+            by_map: dict[str, list] = {}
+            for s in todo:
+                by_map.setdefault(s[0], []).append(s)
+            for m in cfg.maps:
+                games = by_map.get(map_stem(m), [])
+                if games:
+                    self._run_map(m, games, sink, bar)
+        finally:
+            sink.close()
+            if bar:
+                bar.close()
+        return self.records()
+
+    def _run_map(self, map_path: str, games: list, sink: _CsvSink, bar: Progress | None):
+        cfg = self.config
+        stem = map_stem(map_path)
+        jax_games = [g for g in games if g[4] in self.jax_agents and g[5] in self.jax_agents]
+        java_games = [g for g in games if g not in jax_games]
+        if jax_games:
+            self._run_jax_map(map_path, jax_games, sink, bar)
+        if java_games:
+            from jaxrts.tournament import java_mode
+
+            for g in java_games:
+                _, a, b, gi, p0, p1 = g
+                rec = java_mode.play_game(cfg, map_path, self._entrant(p0), self._entrant(p1),
+                                          a, b, gi)
+                sink.write([rec])
+                if bar:
+                    bar.update(1, f"{stem} {p0} vs {p1} (java)")
+
+    def _entrant(self, name):
+        return self.jax_agents.get(name) or self.java_agents[name]
+
+    def _run_jax_map(self, map_path: str, games: list, sink: _CsvSink, bar: Progress | None):
+        from jaxrts.env.maps import load_map
+
+        cfg = self.config
+        stem = map_stem(map_path)
+        params = load_map(map_path, utt_version=cfg.utt_version,
+                          max_cycles=cfg.cycles_for(map_path))
+        kinds = {}
+        for name, ag in self.jax_agents.items():
+            kinds.setdefault(ag.kind, []).append(name)
+        programs = {}
+        # Batches: one per (ordered pair of agents): the games of a matchup with the same seats.
+        batches: dict[tuple, list] = {}
+        for g in games:
+            batches.setdefault((g[1], g[2], g[4], g[5]), []).append(g)
+        trace_dir = self.out / "traces" / stem
+        for (a, b, p0, p1), batch in batches.items():
+            k0, k1 = self.jax_agents[p0].kind, self.jax_agents[p1].kind
+            if (k0, k1) not in programs:
+                programs[(k0, k1)] = _Program(
+                    params, [self.jax_agents[n] for n in kinds[k0]],
+                    [self.jax_agents[n] for n in kinds[k1]], cfg.chunk_steps, cfg.save_traces)
+            prog = programs[(k0, k1)]
+            key_data = np.stack([game_key_data(cfg.seed, stem, p0, p1, g[3]) for g in batch])
+
+            def finished(idx, winner, cycles, terminated, traces, batch=batch, p0=p0, p1=p1,
+                         a=a, b=b):
+                recs = [make_record(stem, a, b, batch[i][3], p0, p1, winner[j], cycles[j],
+                                    terminated[j], "jax") for j, i in enumerate(idx)]
+                if traces is not None:
+                    trace_dir.mkdir(parents=True, exist_ok=True)
+                    for j, i in enumerate(idx):
+                        n = int(cycles[j])
+                        np.savez_compressed(
+                            trace_dir / f"{a}_vs_{b}_g{batch[i][3]}.npz",
+                            agent_p0=p0, agent_p1=p1, winner=int(winner[j]),
+                            **{k: v[:n, i] for k, v in traces.items()})
+                sink.write(recs)
+                if bar:
+                    bar.update(len(recs), f"{stem} {p0} vs {p1}")
+
+            prog.play(key_data, kinds[k0].index(p0), kinds[k1].index(p1), finished)
+
+
+def run_tournament(config: TournamentConfig, output_dir=None, progress: bool = True,
+                   report: bool = True, stream=None):
+    """Run (or resume) a tournament and, by default, write its reports. Returns the records."""
+    t = Tournament(config, output_dir)
+    records = t.run(progress=progress, stream=stream)
+    if report:
+        from jaxrts.tournament.report import write_reports
+
+        write_reports(config, records, t.out)
+    return records
