@@ -345,7 +345,10 @@ def _pad_action(action, capacity):
 class Tournament:
     """A validated config bound to its output directory: resumable runs and their records."""
 
-    def __init__(self, config: TournamentConfig, output_dir: str | Path | None = None):
+    def __init__(self, config: TournamentConfig, output_dir: str | Path | None = None,
+                 jax_agents: dict | None = None):
+        """`jax_agents`: ready `JaxAgent`s by name that replace the config's specs of that name
+        (e.g. a policy with in-memory parameters during training)."""
         self.config = config
         self.out = Path(output_dir if output_dir is not None else config.output_dir)
         self.results_path = self.out / RESULTS_FILE
@@ -354,8 +357,11 @@ class Tournament:
         from jaxrts.tournament.agents import build_jax_agent
 
         # Build every agent now: an agent that cannot be built fails before any game runs.
+        given = dict(jax_agents or {})
         for spec in config.agents:
-            if spec.type == "java":
+            if spec.name in given:
+                self.jax_agents[spec.name] = given[spec.name]
+            elif spec.type == "java":
                 self.java_agents[spec.name] = spec
             else:
                 self.jax_agents[spec.name] = build_jax_agent(spec, config.sampling)
@@ -487,9 +493,9 @@ class Tournament:
 
 
 def run_tournament(config: TournamentConfig, output_dir=None, progress: bool = True,
-                   report: bool = True, stream=None):
+                   report: bool = True, stream=None, jax_agents: dict | None = None):
     """Run (or resume) a tournament and, by default, write its reports. Returns the records."""
-    t = Tournament(config, output_dir)
+    t = Tournament(config, output_dir, jax_agents=jax_agents)
     records = t.run(progress=progress, stream=stream)
     if report:
         from jaxrts.tournament.report import write_reports

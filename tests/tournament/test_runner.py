@@ -1,0 +1,192 @@
+"""The runner: the schedule (every pair, sides alternating), vmapped play with both action kinds,
+the CSV, resuming without replaying, trace saving and the reports."""
+
+from __future__ import annotations
+
+import csv
+import io
+import shutil
+
+import numpy as np
+import pytest
+
+from jaxrts.tournament.agents import JaxAgent
+from jaxrts.tournament.config import config_from_dict
+from jaxrts.tournament.report import write_reports
+from jaxrts.tournament.runner import (RESULTS_FILE, Tournament, game_key_data, read_results,
+                                      schedule)
+
+MAP8 = "maps/8x8/basesWorkers8x8A.xml"
+CYCLES = 120
+
+
+def _rows_agent():
+    """A "rows" entrant (what a trained network is): uniformly random GridNet rows."""
+    from jaxrts.env.sampling import uniform_rows
+
+    def policy(key, params, state, bot_state, player):
+        return uniform_rows(key, params.padded_height * params.padded_width), bot_state
+
+    return JaxAgent(name="rows", kind="rows", policy=policy, init_state=lambda p, pl: ())
+
+
+def _agents():
+    from jaxrts.agents import random_bots as rb
+
+    none = lambda p, pl: ()  # noqa: E731
+    return {"biased": JaxAgent("biased", "list", rb.random_biased_ai, none),
+            "uniform": JaxAgent("uniform", "list", rb.random_ai, none),
+            "rows": _rows_agent()}
+
+
+def _config(out, **kw):
+    raw = {"maps": [MAP8], "agents": ["biased", "uniform", "rows"], "games_per_matchup": 2,
+           "max_cycles": {"basesWorkers8x8A": CYCLES}, "chunk_steps": 50, "seed": 3,
+           "output_dir": str(out), "save_traces": True, "alpha_sweep": [0.1, 1.0]}
+    raw.update(kw)
+    return config_from_dict(raw, known_jax=["biased", "uniform", "rows"], known_java=[])
+
+
+def test_schedule_every_pair_sides_alternate():
+    cfg = _config("unused", games_per_matchup=4)
+    s = schedule(cfg)
+    assert len(s) == 3 * 4
+    pairs = {(a, b) for _, a, b, *_ in s}
+    assert pairs == {("biased", "uniform"), ("biased", "rows"), ("uniform", "rows")}
+    for _, a, b, g, p0, p1 in s:
+        assert (p0, p1) == ((a, b) if g % 2 == 0 else (b, a))
+    # A game's key depends only on its identity.
+    assert np.array_equal(game_key_data(3, "m", "a", "b", 1), game_key_data(3, "m", "a", "b", 1))
+    assert not np.array_equal(game_key_data(3, "m", "a", "b", 1),
+                              game_key_data(3, "m", "b", "a", 1))
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full")
+    cfg = _config(out)
+    stream = io.StringIO()
+    recs = Tournament(cfg, jax_agents=_agents()).run(stream=stream)
+    return cfg, out, recs, stream.getvalue()
+
+
+def test_full_run_writes_every_game_and_traces(full_run):
+    cfg, out, recs, log = full_run
+    assert len(recs) == len(schedule(cfg)) == 6
+    assert "6/6 games" in log
+    rows = list(csv.DictReader((out / RESULTS_FILE).open()))
+    assert len(rows) == 6
+    for r in recs:
+        assert r.backend == "jax"
+        assert r.cycles <= CYCLES
+        assert r.winner in (-1, 0, 1)
+        assert (r.winner_agent == "draw") == (r.winner == -1)
+        if not r.terminated:  # reached the cycle limit: a draw
+            assert r.cycles == CYCLES and r.winner == -1
+        t = np.load(out / "traces" / "basesWorkers8x8A" / f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz")
+        assert t["time"].shape == (r.cycles,) and t["alive"].shape[0] == r.cycles
+        assert list(t["time"][:3]) == [1, 2, 3]
+        assert str(t["agent_p0"]) == r.agent_p0
+
+
+def test_trace_is_the_engine_game(full_run):
+    """A saved trace replays: stepping the engine with the same policies and keys from the
+    map's initial state reproduces the recorded units (here: the list-vs-list game)."""
+    import jax
+
+    from jaxrts.env import game
+    from jaxrts.env.maps import load_map
+
+    cfg, out, recs, _ = full_run
+    r = next(r for r in recs if {r.agent_p0, r.agent_p1} == {"biased", "uniform"})
+    agents = _agents()
+    params = load_map(MAP8, max_cycles=CYCLES)
+    state = game.init(params)
+    key = jax.random.wrap_key_data(game_key_data(cfg.seed, "basesWorkers8x8A", r.agent_p0,
+                                                 r.agent_p1, r.game))
+    t = np.load(out / "traces" / "basesWorkers8x8A" / f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz")
+    p0, p1 = agents[r.agent_p0].policy, agents[r.agent_p1].policy
+    step = jax.jit(lambda k, s: _one(params, k, s, p0, p1))
+    for c in range(10):
+        key, state = step(key, state)
+        np.testing.assert_array_equal(np.asarray(state.hp), t["hp"][c])
+        np.testing.assert_array_equal(np.asarray(state.x), t["x"][c])
+
+
+def _one(params, key, state, p0, p1):
+    import jax
+
+    from jaxrts.env import game
+
+    key, k0, k1 = jax.random.split(key, 3)
+    a0, _ = p0(k0, params, state, (), 0)
+    a1, _ = p1(k1, params, state, (), 1)
+    state, _ = game.step(params, state, a0, a1)
+    return key, state
+
+
+def test_resume_plays_only_the_missing_games(full_run, tmp_path):
+    cfg, out, recs, _ = full_run
+    lines = (out / RESULTS_FILE).read_text().splitlines()
+    kept = lines[:1] + lines[1:4]  # header + 3 games; the other 3 are "lost"
+    (tmp_path / RESULTS_FILE).write_text("\n".join(kept) + "\n" + lines[4][:10])  # cut line
+    shutil.copy(out / "tournament_config.json", tmp_path / "tournament_config.json")
+    stream = io.StringIO()
+    again = Tournament(_config(tmp_path), jax_agents=_agents()).run(stream=stream)
+    log = stream.getvalue()
+    assert "4/6 games" in log and "6/6 games" in log and "1/6" not in log  # 3 were played
+    assert {r.key: r for r in again} == {r.key: r for r in recs}
+    assert len(read_results(tmp_path / RESULTS_FILE)) == 6
+    # The replayed games are the same games, cycle for cycle.
+    for r in again:
+        name = f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz"
+        p = tmp_path / "traces" / "basesWorkers8x8A" / name
+        if p.exists():
+            a, b = np.load(p), np.load(out / "traces" / "basesWorkers8x8A" / name)
+            for k in ("alive", "x", "y", "hp", "player_resources"):
+                np.testing.assert_array_equal(a[k], b[k])
+    # Nothing left to play: a second resume plays nothing.
+    stream = io.StringIO()
+    Tournament(_config(tmp_path), jax_agents=_agents()).run(stream=stream)
+    assert "games" not in stream.getvalue().replace("6/6 games", "")
+
+
+def test_resume_refuses_results_of_another_seed(full_run, tmp_path):
+    from jaxrts.tournament.config import ConfigError
+
+    cfg, out, _, _ = full_run
+    shutil.copy(out / "tournament_config.json", tmp_path / "tournament_config.json")
+    with pytest.raises(ConfigError, match="^seed:"):
+        Tournament(_config(tmp_path, seed=4), jax_agents=_agents())
+
+
+def test_reports_json_and_plots(full_run, tmp_path):
+    import json
+
+    cfg, out, recs, _ = full_run
+    files = write_reports(cfg, recs, tmp_path)
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["games_played"] == 6
+    assert set(rep["per_map"]) == {"basesWorkers8x8A"}
+    ov = rep["overall"]
+    assert ov["agents"] == ["biased", "uniform", "rows"]
+    assert len(ov["alpharank_sweep"]["pi"]) == 2
+    assert sum(rep["agents"]["rows"][k] for k in ("wins", "draws", "losses")) == 4
+    for name in ("standings", "head_to_head", "alpha_sweep", "per_map"):
+        for p in files[name]:
+            data = open(p, "rb").read(8)
+            assert data.startswith(b"\x89PNG") or data.startswith(b"%PDF")
+
+
+def test_report_of_an_incomplete_tournament_says_why(tmp_path):
+    import json
+
+    cfg = _config(tmp_path)
+    from jaxrts.tournament.runner import make_record
+
+    recs = [make_record("basesWorkers8x8A", "biased", "uniform", 0, "biased", "uniform", 0, 50,
+                        True, "jax")]
+    files = write_reports(cfg, recs, tmp_path)
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert "every pair of agents needs at least one game" in rep["overall"]["incomplete"]
+    assert "plots_skipped" in files
