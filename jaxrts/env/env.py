@@ -1,0 +1,252 @@
+"""MicroRTS as RL environments in the gymnax 1.0 shape: self-play and learner-vs-opponent.
+
+Both envs are stateless objects holding only static configuration (`EnvConfig`); everything
+that changes lives in the state pytree and everything per map in `EnvParams`, so a batch can mix
+maps of one padded size (`jaxrts.env.maps.stack_params` + a vmap over params). The API:
+
+    obs, state = env.reset(key, params)
+    obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
+
+`step` resets finished games itself; the observation it returns is then the new game's first one
+and `info["final_observation"]` holds the terminal one (the value a truncated episode bootstraps
+from). For speed, batch with `jaxrts.env.batching.vmap_games` rather than a plain `jax.vmap`: the
+results are identical, but the engine's loops then run to the batch's longest instead of
+selecting whole states per iteration.
+
+Issue order (docs/FIDELITY.md): player 0 is issued first, whoever sits there. Both players decide
+on the pre-issue state; in self-play player 1's rows are decoded on the state holding player 0's
+assignments (Java's `JNIGridnetClientSelfPlay`); a bot's list is issued as given after player 0
+(Java's bot env, which only ever puts the agent on player 0 — here the learner may sit on either).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxrts.env import game as game_lib
+from jaxrts.env import masks as masks_lib
+from jaxrts.env import observation as obs_lib
+from jaxrts.env import rewards as rewards_lib
+from jaxrts.env.batching import batch_any
+from jaxrts.env.state import ROW_LEN, AgentRows, GameParams, GameState
+
+SEAT_MODES = ("p0", "p1", "alternate")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """What the learner sees and is rewarded for (static: changing it recompiles).
+
+    `encoding`: "standard" (gym-microrts' 27 one-hot planes, plus the 2 terrain planes unless
+    `terrain_planes=False`) or "extended" (73 channels); `reserved_channel` adds the cells
+    reserved by in-progress actions; `pad_as_wall` marks padded cells as walls instead of zeros.
+    `filtered_masks`: exclude destinations reserved by in-progress actions and produces the player
+    cannot afford on top of pending costs (thesis §7.3). `reward`: component options and weights.
+    """
+
+    encoding: str = "standard"
+    terrain_planes: bool = True
+    reserved_channel: bool = False
+    pad_as_wall: bool = False
+    filtered_masks: bool = False
+    reward: rewards_lib.RewardConfig = dataclasses.field(default_factory=rewards_lib.RewardConfig)
+
+    def __post_init__(self):
+        if self.encoding not in ("standard", "extended"):
+            raise ValueError(f"EnvConfig.encoding must be 'standard' or 'extended', "
+                             f"got {self.encoding!r}")
+
+    @property
+    def num_channels(self) -> int:
+        return obs_lib.num_channels(self.encoding, self.terrain_planes, self.reserved_channel)
+
+
+@struct.dataclass
+class EnvParams:
+    """Per-map data (the engine's `GameParams`) and the reward weights, both traced, so one
+    compiled step serves a batch of maps and weight vectors."""
+
+    game: GameParams
+    reward_weights: jnp.ndarray  # (9,) float32
+
+
+def make_params(game: GameParams, config: EnvConfig | None = None, reward_weights=None) -> EnvParams:
+    """`EnvParams` for a loaded map (or a `stack_params` batch of maps: the weights are then
+    repeated per map), with `config`'s reward weights unless given."""
+    config = config or EnvConfig()
+    w = config.reward.weights if reward_weights is None else reward_weights
+    w = jnp.asarray(w, jnp.float32)
+    k = len(rewards_lib.COMPONENT_NAMES)
+    if w.shape != (k,):
+        raise ValueError(f"reward_weights must have shape ({k},), got {w.shape}")
+    return EnvParams(game=game, reward_weights=jnp.broadcast_to(w, jnp.shape(game.width) + (k,)))
+
+
+@struct.dataclass
+class Observation:
+    """What a policy needs: the planes and the masks that go with them. Cells are `y*Wp + x`."""
+
+    planes: jnp.ndarray  # (Hp, Wp, C)
+    action_mask: jnp.ndarray  # (Hp*Wp, 78) bool
+    source_mask: jnp.ndarray  # (Hp*Wp,) bool
+
+
+def observe_player(config: EnvConfig, params: GameParams, state: GameState, player) -> Observation:
+    """One player's `Observation` of `state` under `config`."""
+    planes = obs_lib.observe(params, state, player, encoding=config.encoding,
+                             terrain_planes=config.terrain_planes,
+                             reserved_channel=config.reserved_channel,
+                             pad_as_wall=config.pad_as_wall)
+    cell_mask, source = masks_lib.action_masks(params, state, player,
+                                               filtered=config.filtered_masks)
+    return Observation(planes=planes, action_mask=cell_mask, source_mask=source)
+
+
+def _check_rows(action, params: GameParams, lead: tuple[int, ...]):
+    """Shape check at trace time: a wrong action shape is a clear error, not a gather crash."""
+    cells = params.padded_height * params.padded_width
+    want = lead + (cells, ROW_LEN)
+    if tuple(action.shape) != want:
+        raise ValueError(f"action must have shape {want} (rows per padded cell), got "
+                         f"{tuple(action.shape)}")
+    return jnp.asarray(action, jnp.int32)
+
+
+def _select(done, a, b):
+    return jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)
+
+
+@struct.dataclass
+class SelfPlayState:
+    game: GameState
+    episode_length: jnp.ndarray  # () int32, steps of the running episode
+
+
+class SelfPlayEnv:
+    """Two seats, both acting (the learner plays both, or two policies share one env).
+    Observations, actions, rewards and `raw_rewards` have a leading axis of 2 (player 0 first)."""
+
+    num_players = 2
+
+    def __init__(self, config: EnvConfig | None = None):
+        self.config = config or EnvConfig()
+
+    def observe(self, params: EnvParams, game: GameState) -> Observation:
+        obs = [observe_player(self.config, params.game, game, p) for p in (0, 1)]
+        return jax.tree.map(lambda a, b: jnp.stack([a, b]), *obs)
+
+    def reset(self, key, params: EnvParams):
+        del key  # the initial state of a map is fixed
+        game = game_lib.init(params.game)
+        return self.observe(params, game), SelfPlayState(game=game,
+                                                          episode_length=jnp.zeros((), jnp.int32))
+
+    def step(self, key, state: SelfPlayState, action, params: EnvParams):
+        del key  # the engine is deterministic
+        action = _check_rows(action, params.game, (2,))
+        prev = state.game
+        game, step_info = game_lib.step(params.game, prev, AgentRows(action[0]),
+                                        AgentRows(action[1]))
+        raw = jnp.stack([rewards_lib.reward_components(params.game, prev, game, step_info, p,
+                                                       self.config.reward) for p in (0, 1)])
+        reward = raw @ params.reward_weights
+        done = step_info.terminated | step_info.truncated
+        final_obs = self.observe(params, game)
+        length = state.episode_length + 1
+        game, obs = _auto_reset(params, game, final_obs, done, self.observe)
+        info = {"raw_rewards": raw, "final_observation": final_obs, "winner": step_info.winner,
+                "episode_length": length, "step_info": step_info}
+        new_state = SelfPlayState(game=game, episode_length=jnp.where(done, 0, length))
+        return obs, new_state, reward, step_info.terminated, step_info.truncated, info
+
+
+def _auto_reset(params: EnvParams, game: GameState, final_obs, done, observe):
+    """The new game's state and first observation where `done`. The reset observation is only
+    computed when some game of the batch ended (`batch_any` under `vmap_games`)."""
+    fresh = game_lib.init(params.game)
+
+    def reset(_):
+        return _select(done, fresh, game), _select(done, observe(params, fresh), final_obs)
+
+    return jax.lax.cond(batch_any(done), reset, lambda _: (game, final_obs), None)
+
+
+# An opponent: (key, game_params, game_state, opp_state, player) -> (AgentRows | ActionList, opp_state).
+Opponent = Callable[[Any, GameParams, GameState, Any, Any], tuple[Any, Any]]
+
+
+@struct.dataclass
+class SingleAgentState:
+    game: GameState
+    learner_seat: jnp.ndarray  # () int32, 0 or 1 this episode
+    opponent_state: Any
+    episode_length: jnp.ndarray  # () int32
+
+
+class SingleAgentEnv:
+    """The learner on one seat against `opponent`, a pure policy (a scripted bot of
+    `jaxrts.agents` or a frozen network) whose memory travels in the env state.
+
+    `seat`: "p0", "p1", or "alternate" (the seat flips each episode; the first seat is drawn from
+    the reset key, so a batch starts about half on each side). `opponent_init(game_params)` gives
+    the opponent's initial memory at every episode start (default: none).
+    """
+
+    num_players = 1
+
+    def __init__(self, config: EnvConfig | None = None, opponent: Opponent | None = None,
+                 seat: str = "p0", opponent_init: Callable[[GameParams], Any] | None = None):
+        if opponent is None:
+            raise ValueError("SingleAgentEnv needs an opponent policy "
+                             "(key, game_params, game_state, opp_state, player) -> (action, opp_state)")
+        if seat not in SEAT_MODES:
+            raise ValueError(f"SingleAgentEnv.seat must be one of {SEAT_MODES}, got {seat!r}")
+        self.config = config or EnvConfig()
+        self.opponent = opponent
+        self.seat = seat
+        self.opponent_init = opponent_init or (lambda game_params: ())
+
+    def observe(self, params: EnvParams, game: GameState, seat) -> Observation:
+        return observe_player(self.config, params.game, game, seat)
+
+    def _first_seat(self, key):
+        if self.seat == "alternate":
+            return jax.random.bernoulli(key).astype(jnp.int32)
+        return jnp.asarray(0 if self.seat == "p0" else 1, jnp.int32)
+
+    def reset(self, key, params: EnvParams):
+        game = game_lib.init(params.game)
+        seat = self._first_seat(key)
+        state = SingleAgentState(game=game, learner_seat=seat,
+                                 opponent_state=self.opponent_init(params.game),
+                                 episode_length=jnp.zeros((), jnp.int32))
+        return self.observe(params, game, seat), state
+
+    def step(self, key, state: SingleAgentState, action, params: EnvParams):
+        action = _check_rows(action, params.game, ())
+        seat = state.learner_seat
+        prev = state.game
+        opp_action, opp_state = self.opponent(key, params.game, prev, state.opponent_state,
+                                              1 - seat)
+        game, step_info = game_lib.step_seated(params.game, prev, AgentRows(action), opp_action,
+                                               seat)
+        raw = rewards_lib.reward_components(params.game, prev, game, step_info, seat,
+                                            self.config.reward)
+        reward = raw @ params.reward_weights
+        done = step_info.terminated | step_info.truncated
+        final_obs = self.observe(params, game, seat)
+        length = state.episode_length + 1
+        next_seat = seat if self.seat != "alternate" else jnp.where(done, 1 - seat, seat)
+        game, obs = _auto_reset(params, game, final_obs, done,
+                                lambda p, g: self.observe(p, g, next_seat))
+        opp_state = _select(done, self.opponent_init(params.game), opp_state)
+        info = {"raw_rewards": raw, "final_observation": final_obs, "winner": step_info.winner,
+                "learner_seat": seat, "episode_length": length, "step_info": step_info}
+        new_state = SingleAgentState(game=game, learner_seat=next_seat, opponent_state=opp_state,
+                                     episode_length=jnp.where(done, 0, length))
+        return obs, new_state, reward, step_info.terminated, step_info.truncated, info
