@@ -27,7 +27,7 @@ under a flip. See docs/FIDELITY.md, "Symmetry and wrappers".
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import jax.numpy as jnp
 import numpy as np
@@ -165,24 +165,28 @@ def channel_permutation(mode, groups: Sequence[Sequence[int]], num_channels: int
     return jnp.asarray(base)[jnp.asarray(mode, jnp.int32)]
 
 
-def direction_groups(layout: Mapping[str, int] | None) -> list[list[int]]:
-    """The direction one-hots of an observation layout `{channel name: index}`: every channel
-    named `<prefix>_up` with siblings `<prefix>_right`, `<prefix>_down`, `<prefix>_left` (names
-    compared case-insensitively). An empty list (the standard encoding) means no channel moves."""
-    if not layout:
-        return []
-    lower = {str(k).lower(): int(v) for k, v in layout.items()}
+def direction_groups(names: Sequence[str]) -> list[list[int]]:
+    """The direction one-hots of an observation layout (`observation.channel_names(...)`): for
+    every prefix `p` such that channels `p + "up"`, `p + "right"`, `p + "down"`, `p + "left"` all
+    exist, their four indices (UP, RIGHT, DOWN, LEFT). The extended encoding has five such groups
+    (move, harvest, return, produce direction, attack direction: their "idle" and "ranged"
+    channels stay); the standard encoding has none, so nothing but cells moves."""
+    index = {str(n): i for i, n in enumerate(names)}
+    if len(index) != len(names):
+        raise ValueError(f"direction_groups: channel names are not unique: {list(names)}")
     groups = []
-    for name, index in lower.items():
-        for up in ("_up", "up"):
-            if name.endswith(up):
-                prefix = name[: -len(up)]
-                sib = [prefix + s for s in (up, up.replace("up", "right"),
-                                           up.replace("up", "down"), up.replace("up", "left"))]
-                if all(s in lower for s in sib):
-                    groups.append([lower[s] for s in sib])
-                break
+    for name, i in index.items():
+        if name.endswith("up"):
+            prefix = name[:-2]
+            sib = [prefix + d for d in ("up", "right", "down", "left")]
+            if all(s in index for s in sib):
+                groups.append([index[s] for s in sib])
     return groups
+
+
+def obs_channel_permutation(mode, names: Sequence[str]):
+    """`channel_permutation` for the layout `names` (see `direction_groups`)."""
+    return channel_permutation(mode, direction_groups(names), len(names))
 
 
 def flip_obs(planes, mode, params: GameParams, channel_perm=None):
@@ -212,10 +216,17 @@ def flip_mask(cell_mask, source, mode, params: GameParams):
     if cell_mask.shape[-2:] != (cells, MASK_LEN) or source.shape[-1] != cells:
         raise ValueError(f"flip_mask: expected cell_mask (..., {cells}, {MASK_LEN}) and source "
                          f"(..., {cells}), got {cell_mask.shape} and {source.shape}")
+    return flip_cell_mask(cell_mask, mode, params), flip_cells(source, mode, params, axis=-1)
+
+
+def flip_cell_mask(values, mode, params: GameParams):
+    """The per-cell part of `flip_mask` for any `(..., Hp*Wp, 78)` array in the mask layout: the
+    bool mask, or a policy's per-cell logits (to carry logits from the flipped frame into the
+    engine's, e.g. for `masks.sample_collision_free`, which must walk the engine's decode
+    order)."""
     perm = cell_permutation(mode, params)
     comp = jnp.asarray(MASK_PERM)[jnp.asarray(mode, jnp.int32)]
-    flipped = jnp.take(jnp.take(cell_mask, perm, axis=-2), comp, axis=-1)
-    return flipped, jnp.take(source, perm, axis=-1)
+    return jnp.take(jnp.take(values, perm, axis=-2), comp, axis=-1)
 
 
 def _permute_values(values, table, mode):

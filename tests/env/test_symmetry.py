@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from jaxrts.env import game, issue as issue_lib, rules, symmetry as sym
+from jaxrts.env import masks as masks_lib, observation as obs_lib
 from jaxrts.env.maps import load_map
 from jaxrts.env.state import (ATTACK, HARVEST, MOVE, NONE, PRODUCE, RETURN, AgentRows,
                               GameState)
@@ -278,18 +279,42 @@ def check_step(params, state, rows):
     return jax.vmap(per_mode)(MODES), cont, executed, nxt, info
 
 
+MASK_KINDS = ("engine legality", "action_masks", "action_masks filtered")
+OBS_KINDS = (dict(encoding="standard", terrain_planes=True, reserved_channel=True),
+             dict(encoding="standard", terrain_planes=False, reserved_channel=False),
+             dict(encoding="extended", reserved_channel=True, pad_as_wall=True))
+
+
+def _masks(kind, params, state, player):
+    if kind == "engine legality":
+        return engine_mask(params, state, player)
+    return masks_lib.action_masks(params, state, player, filtered=kind.endswith("filtered"))
+
+
 @jax.jit
-def check_masks(params, state):
-    """flip_mask(mask(s)) vs mask(flip(s)) for both players and every mode."""
+def check_masks_and_obs(params, state):
+    """For every mode and both players: flip_mask(mask(s)) vs mask(flip(s)) for each of
+    MASK_KINDS, and flip_obs(observe(s)) vs observe(flip(s)) for each of OBS_KINDS. Returns bools
+    (modes, players, kinds)."""
 
     def per_mode(mode):
+        fp = sym.flip_params(params, mode)
         fs = sym.flip_state(params, state, mode)
         out = []
         for p in (0, 1):
-            m, src = engine_mask(params, state, p)
-            fm, fsrc = sym.flip_mask(m, src, mode, params)
-            gm, gsrc = engine_mask(sym.flip_params(params, mode), fs, p)
-            out.append(jnp.array_equal(fm, gm) & jnp.array_equal(fsrc, gsrc))
+            row = []
+            for kind in MASK_KINDS:
+                m, src = _masks(kind, params, state, p)
+                fm, fsrc = sym.flip_mask(m, src, mode, params)
+                gm, gsrc = _masks(kind, fp, fs, p)
+                row.append(jnp.array_equal(fm, gm) & jnp.array_equal(fsrc, gsrc))
+            for kw in OBS_KINDS:
+                perm = sym.obs_channel_permutation(mode, obs_lib.channel_names(
+                    kw["encoding"], kw.get("terrain_planes", True), kw["reserved_channel"]))
+                planes = obs_lib.observe(params, state, p, **kw)
+                row.append(jnp.array_equal(sym.flip_obs(planes, mode, params, perm),
+                                           obs_lib.observe(fp, fs, p, **kw)))
+            out.append(jnp.stack(row))
         return jnp.stack(out)
 
     return jax.vmap(per_mode)(MODES)
@@ -445,13 +470,36 @@ def test_next_state_is_equivariant_on_order_free_steps(games):
     assert executed == {MOVE, HARVEST, RETURN, PRODUCE, ATTACK}, executed
 
 
-def test_masks_are_equivariant(games):
-    """flip_mask(mask(s)) == mask(flip(s)) with a mask built from the engine's legality, for both
-    players, every mode, on every state of the random games."""
-    for g in games[::3]:
-        ok = np.asarray(check_masks(g["params"], g["state"]))
-        assert ok.all(), f"seed {g['seed']} cycle {g['time']}: modes x players {ok.tolist()}"
-    # Not vacuous: the states had legal moves, attacks (ranged included) and produces.
-    legal, _ = legal_table_jit(games[0]["params"], games[0]["state"])
-    legal = np.asarray(legal)
-    assert legal[:, 1:5].any() and legal[:, 41:].any()
+def test_masks_and_observations_are_equivariant(games):
+    """flip_mask(mask(s)) == mask(flip(s)) (a mask built from the engine's legality, and
+    `masks.action_masks` plain and filtered) and flip_obs(observe(s)) == observe(flip(s))
+    (standard with terrain and reserved channel, gym's 27, extended with reserved channel and
+    walls for padding), both players, every mode, on states of the random games."""
+    kinds = MASK_KINDS + tuple(f"observe {kw}" for kw in OBS_KINDS)
+    for g in games[::2]:
+        ok = np.asarray(check_masks_and_obs(g["params"], g["state"]))
+        for m, p, k in zip(*np.nonzero(~ok)):
+            pytest.fail(f"seed {g['seed']} cycle {g['time']}: mode {m}, player {p}: {kinds[k]}")
+    # Not vacuous: the states had legal moves, attacks (ranged included) and produces, and
+    # pending moves/produces (reserved cells) and attacks (extended attack direction).
+    legal = np.concatenate([np.asarray(legal_table_jit(g["params"], g["state"])[0])
+                            for g in games[::2]])
+    assert legal[:, 1:5].any() and legal[:, 13:41].any() and legal[:, 41:].any()
+    ranged = [k for k in range(49) if max(abs(k % 7 - 3), abs(k // 7 - 3)) > 1]
+    assert legal[:, [41 + k for k in ranged]].any()
+    pending = {int(t) for g in games[::2] for t in
+               np.asarray(g["state"].action_type)[np.asarray(g["state"].busy)]}
+    assert {MOVE, PRODUCE, ATTACK} <= pending, pending
+
+
+def test_extended_layout_direction_groups():
+    """The extended encoding's direction one-hots are found by name and permuted; the standard
+    encoding has none."""
+    names = obs_lib.channel_names("extended")
+    groups = sym.direction_groups(names)
+    starts = sorted(g[0] for g in groups)
+    assert starts == [obs_lib.EXT_MOVE_DIR + 1, obs_lib.EXT_HARVEST_DIR + 1,
+                      obs_lib.EXT_RETURN_DIR + 1, obs_lib.EXT_PRODUCE_DIR + 1,
+                      obs_lib.EXT_ATTACK_DIR + 1]
+    assert all(g == list(range(g[0], g[0] + 4)) for g in groups)
+    assert sym.direction_groups(obs_lib.channel_names("standard", True, True)) == []
