@@ -1,0 +1,305 @@
+"""Full RL-env throughput: step + observation + action masks + a random valid action, jaxrts
+against gym-microrts 0.6.0's Java clients doing the same with numpy, in the same run.
+
+Per env step, both sides: the acting player's masks are read, a uniformly random *valid* action
+is drawn for every idle unit (every component uniform among the options its mask allows, at
+source cells only), the env is stepped, and the next observation (gym's 27 one-hot planes, or
+jaxrts' standard 29 / extended 73) and masks are produced.
+
+- JAX: `SelfPlayEnv` (both seats act: two observations and two mask sets per game) and
+  `SingleAgentEnv` against PassiveAI, batched with `batching.vmap_games`, a `lax.scan` of T steps
+  in one jit, the actions drawn by `masks.random_valid_rows` inside it. Encodings: standard
+  (27 gym planes + 2 terrain planes) and extended (73).
+- Java (one JVM, JIT warmed first): `JNIGridnetVecClient` as gym's `MicroRTSGridModeVecEnv`
+  drives it (`getMasks(0)` to numpy, rows sampled in numpy, packed to `JArray`s, `gameStep`,
+  the observations one-hot encoded as `vec_env._encode_obs` does) and
+  `JNIGridnetSharedMemVecClient` as `MicroRTSGridModeSharedMemVecEnv` does (masks, actions and
+  observations in shared buffers: `getMasks(0)`, rows sampled into the action buffer, `gameStep`).
+  Self-play (2 gym envs per game) and bot envs against PassiveAI.
+
+One "step" is one game advanced one cycle. Ratios are against the best Java client measured in
+the same run on the same opponent kind.
+
+    python benchmarks/rl_env_throughput.py --quick           # smoke run (~2 min)
+    python benchmarks/rl_env_throughput.py --out-md docs/bench_rl_env.md   # full (~8 min)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from benchmarks.env_throughput import (JavaEnv, cpu_model, git_rev, java_version,  # noqa: E402
+                                       peak_rss_mib, run_subprocess)
+
+MAP = "maps/16x16/basesWorkers16x16A.xml"
+MAX_STEPS = 2000
+# Segments of the 78 per-cell mask entries: type, 4 directions, produce type, attack offset.
+SEGMENTS = ((0, 6), (6, 10), (10, 14), (14, 18), (18, 22), (22, 29), (29, 78))
+
+
+def sample_valid_np(rng, mask):
+    """`(..., cells, 7)` int32: per component, uniform among the allowed options (argmax of
+    uniform noise over the allowed bits; 0 where none is allowed)."""
+    import numpy as np
+
+    noise = rng.random(mask.shape, dtype=np.float32)
+    noise = np.where(mask != 0, noise, -1.0)
+    return np.stack([noise[..., a:b].argmax(-1) for a, b in SEGMENTS], -1).astype(np.int32)
+
+
+class JavaRLEnv(JavaEnv):
+    """A Java vec client stepped with masked random actions, observations converted as gym does."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        np = self.np
+        self.num_planes = [5, 5, 3, 8, 6]
+        self.prefix = np.cumsum([0] + self.num_planes)
+
+    def _encode_obs(self, obs):
+        np = self.np
+        obs = obs.reshape(len(obs), -1).clip(0, np.array([self.num_planes]).T - 1)
+        planes = np.zeros((self.cells, self.prefix[-1]), dtype=np.int32)
+        idx = np.arange(self.cells)
+        planes[idx, obs[0]] = 1
+        for i in range(1, len(self.num_planes)):
+            planes[idx, obs[i] + self.prefix[i]] = 1
+        return planes.reshape(self.h, self.w, -1)
+
+    def step(self):
+        np, JArray, JInt = self.np, self.JArray, self.JInt
+        if self.kind == "vec":
+            action_mask = np.array(self.client.getMasks(0))
+            source = action_mask[:, :, :, 0].reshape(self.num_envs, -1)
+            mask = action_mask[:, :, :, 1:].reshape(self.num_envs, self.cells, -1)
+            actions = sample_valid_np(self.rng, mask)
+            actions = np.concatenate((self.source_idx, actions), 2)[np.where(source == 1)]
+            counts = source.sum(1)
+            java_actions = [None] * len(counts)
+            idx = 0
+            for env, count in enumerate(counts):
+                rows = [None] * count
+                for i in range(count):
+                    rows[i] = JArray(JInt)(actions[idx])
+                    idx += 1
+                java_actions[env] = JArray(JArray(JInt))(rows)
+            responses = self.client.gameStep(JArray(JArray(JArray(JInt)))(java_actions),
+                                             self.zeros)
+            obs = np.array([self._encode_obs(np.array(o)) for o in responses.observation])
+        else:
+            self.client.getMasks(0)
+            self.actions[...] = sample_valid_np(self.rng, self.action_mask)
+            responses = self.client.gameStep(self.zeros)
+            obs = self.obs
+        reward, done = np.array(responses.reward), np.array(responses.done)
+        return obs, reward, done
+
+
+# --------------------------------------------------------------------------------------------
+
+def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats: int,
+               seed: int) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from jaxrts.env import env as env_lib
+    from jaxrts.env import masks as masks_lib
+    from jaxrts.env.batching import vmap_games
+    from jaxrts.env.maps import load_map
+
+    game_params = load_map(MAP, max_cycles=MAX_STEPS)
+    config = env_lib.EnvConfig(encoding=encoding)
+    params = env_lib.make_params(game_params, config)
+    if opponent == "selfplay":
+        env = env_lib.SelfPlayEnv(config)
+    else:
+        from jaxrts.agents import registry
+
+        bot = registry.get_bot("passiveAI")
+        env = env_lib.SingleAgentEnv(config, opponent=bot.policy, opponent_init=bot.init_state)
+
+    def act(key, obs):
+        return masks_lib.random_valid_rows(key, obs.action_mask, obs.source_mask)
+
+    reset = vmap_games(env.reset, in_axes=(0, None))
+    step = vmap_games(env.step, in_axes=(0, 0, 0, None))
+    sample = jax.vmap(jax.vmap(act)) if opponent == "selfplay" else jax.vmap(act)
+
+    def run(states, obs, key):
+        def body(carry, _):
+            states, obs, key, ends = carry
+            key, ka, ks = jax.random.split(key, 3)
+            lead = (num_envs, 2) if opponent == "selfplay" else (num_envs,)
+            akeys = jax.random.split(ka, num_envs * (2 if opponent == "selfplay" else 1))
+            rows = sample(akeys.reshape(lead + akeys.shape[1:]), obs)
+            obs, states, _, term, trunc, _ = step(jax.random.split(ks, num_envs), states, rows,
+                                                  params)
+            return (states, obs, key, ends + jnp.sum(term | trunc)), None
+
+        (states, obs, key, ends), _ = jax.lax.scan(body, (states, obs, key, jnp.int32(0)), None,
+                                                   length=steps)
+        return states, obs, key, ends
+
+    key = jax.random.PRNGKey(seed)
+    obs, states = reset(jax.random.split(key, num_envs), params)
+    jitted = jax.jit(run, donate_argnums=(0, 1))
+    t = time.perf_counter()
+    compiled = jitted.lower(states, obs, key).compile()
+    compile_s = time.perf_counter() - t
+    states, obs, key, ends = compiled(states, obs, key)
+    jax.block_until_ready(ends)
+    times = []
+    while len(times) < repeats:
+        t = time.perf_counter()
+        states, obs, key, ends = compiled(states, obs, key)
+        jax.block_until_ready((states, obs, ends))
+        times.append(time.perf_counter() - t)
+    best = min(times)
+    return {"side": "jax", "num_envs": num_envs, "opponent": opponent, "encoding": encoding,
+            "channels": config.num_channels, "steps": steps, "compile_s": compile_s,
+            "call_s_min": best, "call_s_all": times, "steps_per_s": num_envs * steps / best,
+            "peak_rss_mib": peak_rss_mib()}
+
+
+def java_worker(envs, steps, warmup, seed, emit):
+    from jaxrts.validation.java import start_jvm
+
+    root = start_jvm()
+    import jpype
+
+    System = jpype.JClass("java.lang.System")
+    PrintStream = jpype.JClass("java.io.PrintStream")
+    System.setOut(PrintStream(jpype.JClass("java.io.OutputStream").nullOutputStream()))
+    for kind in ("vec", "shared"):  # JIT warm-up
+        for opponent in ("selfplay", "passive"):
+            e = JavaRLEnv(kind, opponent, 16, MAP, root, seed)
+            for _ in range(300):
+                e.step()
+            e.close()
+    for kind in ("vec", "shared"):
+        for opponent in ("selfplay", "passive"):
+            for n in envs:
+                rec = {"side": "java", "client": kind, "opponent": opponent, "num_envs": n,
+                       "steps": steps}
+                try:
+                    e = JavaRLEnv(kind, opponent, n, MAP, root, seed)
+                    for _ in range(warmup):
+                        e.step()
+                    t = time.perf_counter()
+                    for _ in range(steps):
+                        e.step()
+                    el = time.perf_counter() - t
+                    rec.update(steps_per_s=n * steps / el, elapsed_s=el)
+                    e.close()
+                except Exception as ex:  # noqa: BLE001
+                    rec["error"] = f"{ex.__class__.__name__}: {ex}"
+                emit(rec)
+                System.gc()
+
+
+def write_report(path: Path, header: dict, jax_recs, java_recs) -> str:
+    lines = [f"### RL-env throughput (issue 3): step + obs + masks + random valid action, "
+             f"basesWorkers16x16A",
+             "",
+             f"Machine: {header['cpu']}, {header['cores']} cores; load before the run "
+             f"{header['load']}; jaxrts {header['git']}; {header['java']}; "
+             f"command `{header['command']}`.",
+             ""]
+    best_java = {}
+    for r in java_recs:
+        if "steps_per_s" in r:
+            best_java[r["opponent"]] = max(best_java.get(r["opponent"], 0), r["steps_per_s"])
+    lines += ["| engine | client / encoding | opponent | num_envs | steps/s | vs best Java |",
+              "|---|---|---|---:|---:|---:|"]
+    for r in java_recs:
+        rate = r.get("steps_per_s")
+        lines.append(f"| Java | {r['client']} | {r['opponent']} | {r['num_envs']} | "
+                     + (f"{rate:,.0f} | {rate / best_java[r['opponent']]:.2f}x |" if rate
+                        else f"error: {r.get('error', '?')[:60]} | |"))
+    std = {}
+    for r in jax_recs:
+        if "steps_per_s" in r and r["encoding"] == "standard":
+            std[(r["opponent"], r["num_envs"])] = r["steps_per_s"]
+    for r in jax_recs:
+        rate = r.get("steps_per_s")
+        if not rate:
+            lines.append(f"| jaxrts | {r.get('encoding')} | {r.get('opponent')} | "
+                         f"{r.get('num_envs')} | error: {str(r.get('error'))[:60]} | |")
+            continue
+        ratio = rate / best_java[r["opponent"]] if r["opponent"] in best_java else float("nan")
+        extra = ""
+        if r["encoding"] != "standard" and (r["opponent"], r["num_envs"]) in std:
+            extra = f" ({rate / std[(r['opponent'], r['num_envs'])]:.2f}x standard)"
+        lines.append(f"| jaxrts | {r['encoding']} ({r['channels']} ch){extra} | {r['opponent']} | "
+                     f"{r['num_envs']} | {rate:,.0f} | {ratio:.1f}x |")
+    text = "\n".join(lines) + "\n"
+    path.write_text(text)
+    return text
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="small smoke run")
+    ap.add_argument("--jax-envs", default="64,1024,4096")
+    ap.add_argument("--java-envs", default="16,64")
+    ap.add_argument("--opponents", default="selfplay,passive")
+    ap.add_argument("--encodings", default="standard,extended")
+    ap.add_argument("--steps", type=int, default=0, help="JAX steps per call (default: by size)")
+    ap.add_argument("--java-steps", type=int, default=400)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out-md", default="")
+    ap.add_argument("--worker", default="", help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+
+    def emit(rec):
+        print("@@" + json.dumps(rec), flush=True)
+
+    if a.worker:
+        spec = json.loads(a.worker)
+        if spec["side"] == "java":
+            java_worker(spec["envs"], spec["steps"], spec["warmup"], a.seed, emit)
+        else:
+            emit(jax_worker(spec["num_envs"], spec["opponent"], spec["encoding"], spec["steps"],
+                            spec["repeats"], a.seed))
+        return 0
+
+    if a.quick:
+        a.jax_envs, a.java_envs, a.java_steps, a.repeats = "64", "16", 100, 2
+    jax_envs = [int(x) for x in a.jax_envs.split(",") if x]
+    java_envs = [int(x) for x in a.java_envs.split(",") if x]
+    header = {"cpu": cpu_model(), "cores": os.cpu_count(), "load": os.getloadavg(),
+              "git": git_rev(), "java": java_version(),
+              "command": "python benchmarks/rl_env_throughput.py " + " ".join(argv or sys.argv[1:])}
+    log = lambda r: print(json.dumps(r), file=sys.stderr, flush=True)
+    java_recs = run_subprocess(["--worker", json.dumps({"side": "java", "envs": java_envs,
+                                                        "steps": a.java_steps, "warmup": 50})],
+                               1800, log)
+    jax_recs = []
+    for opponent in a.opponents.split(","):
+        for encoding in a.encodings.split(","):
+            for n in jax_envs:
+                steps = a.steps or max(8, min(256, 16384 // n))
+                jax_recs += run_subprocess(["--worker", json.dumps({
+                    "side": "jax", "num_envs": n, "opponent": opponent, "encoding": encoding,
+                    "steps": steps, "repeats": a.repeats})], 1800, log)
+    out = Path(a.out_md) if a.out_md else Path("/tmp/rl_env_throughput.md")
+    print(write_report(out, header, [r for r in jax_recs if r.get("side") == "jax" or "error" in r],
+                       [r for r in java_recs if r.get("side") == "java"]))
+    (out.with_suffix(".json")).write_text(json.dumps({"header": header, "jax": jax_recs,
+                                                      "java": java_recs}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""The gymnasium bridge (jaxrts/env/gym_bridge.py): gym-microrts' interface over the JAX envs,
+and, against Java's own `JNIGridnetVecClient`, the same observations, masks, raw rewards and
+dones for the same actions."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxrts.env import gym_bridge
+from jaxrts.env.gym_bridge import MicroRTSGridModeVecEnv, gym_reward_matrix
+
+MAP8 = "maps/8x8/basesWorkers8x8A.xml"
+SEGMENTS = ((0, 6), (6, 10), (10, 14), (14, 18), (18, 22), (22, 29), (29, 78))
+
+
+def passive_pair():
+    from jaxrts.env.state import ActionList
+
+    def passive(key, params, state, bot_state, player):
+        n = params.num_slots
+        idle = state.alive & ~state.busy & (state.owner == player)
+        z = jnp.zeros((n,), jnp.int32)
+        return ActionList(unit=jnp.where(idle, jnp.arange(n), -1).astype(jnp.int32),
+                          action_type=z, direction=z, produce_type=z, target_x=z, target_y=z,
+                          duration=z + 10), bot_state
+
+    return passive, lambda params: ()
+
+
+def sample(rng, mask):
+    noise = np.where(mask != 0, rng.random(mask.shape), -1.0)
+    return np.stack([noise[..., a:b].argmax(-1) for a, b in SEGMENTS], -1).astype(np.int32)
+
+
+def test_gym_interface_shapes_and_apis():
+    bot = passive_pair()
+    env = MicroRTSGridModeVecEnv(num_selfplay_envs=2, num_bot_envs=2, max_steps=30,
+                                 ai2s=[bot, bot], map_paths=[MAP8])
+    obs, infos = env.reset(seed=0)
+    assert obs.shape == (4, 8, 8, 27) and obs.dtype == np.int32 and infos == {}
+    assert env.observation_space.shape == (4, 8, 8, 27)
+    mask = env.get_action_mask()
+    assert mask.shape == (4, 64, 78) and env.source_unit_mask.shape == (4, 64)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for t in range(35):
+        a = sample(rng, env.get_action_mask())
+        obs, reward, term, trunc, infos = env.step(a.reshape(4, -1))
+        assert reward.shape == (4,) and infos["raw_rewards"].shape == (4, 6)
+        np.testing.assert_allclose(reward, infos["raw_rewards"] @ env.reward_weight, rtol=1e-6)
+        if (term | trunc).any():
+            ends += 1
+            assert infos["final_obs"].shape == (4, 8, 8, 27)
+            assert t == 29 and trunc.all()
+    assert ends == 1
+    assert env.render().shape[-1] == 3
+    # gym-microrts' own step API.
+    legacy = MicroRTSGridModeVecEnv(num_selfplay_envs=2, map_paths=[MAP8], legacy_api=True)
+    obs = legacy.reset()
+    assert obs.shape == (2, 8, 8, 27)
+    obs, reward, done, infos = legacy.step(sample(rng, legacy.get_action_mask()))
+    assert isinstance(infos, list) and infos[0]["raw_rewards"].shape == (6,)
+
+
+def test_gym_reward_matrix_sums_the_right_components():
+    m = gym_reward_matrix()
+    names = gym_bridge.rewards_lib.COMPONENT_NAMES
+    assert m.shape == (9, 6) and m.sum() == 9
+    assert m[names.index("produce_heavy"), gym_bridge.GYM_REWARD_NAMES.index("ProduceCombatUnit")]
+    assert m[names.index("produce_base"), gym_bridge.GYM_REWARD_NAMES.index("ProduceBuilding")]
+
+
+def test_bad_arguments_are_named():
+    bot = passive_pair()
+    with pytest.raises(ValueError, match="num_selfplay_envs=3"):
+        MicroRTSGridModeVecEnv(num_selfplay_envs=3, map_paths=[MAP8])
+    with pytest.raises(ValueError, match="num_bot_envs=2 but 1 ai2s"):
+        MicroRTSGridModeVecEnv(num_bot_envs=2, ai2s=[bot], map_paths=[MAP8])
+    with pytest.raises(ValueError, match="partial_obs"):
+        MicroRTSGridModeVecEnv(num_selfplay_envs=2, partial_obs=True, map_paths=[MAP8])
+    with pytest.raises(ValueError, match="reward_weight"):
+        MicroRTSGridModeVecEnv(num_selfplay_envs=2, map_paths=[MAP8], reward_weight=np.ones(4))
+    with pytest.raises(ValueError, match="one size"):
+        MicroRTSGridModeVecEnv(num_selfplay_envs=2, num_bot_envs=1, ai2s=[bot],
+                               map_paths=[MAP8, MAP8, "maps/16x16/basesWorkers16x16A.xml"])
+    env = MicroRTSGridModeVecEnv(num_selfplay_envs=2, map_paths=[MAP8])
+    env.reset()
+    with pytest.raises(ValueError, match="expected 2 x 448"):
+        env.step(np.zeros((2, 10), np.int32))
+    bad = np.zeros((2, 64, 7), np.int32)
+    bad[1, 5, 6] = 49
+    with pytest.raises(ValueError, match=r"actions\[env 1\].*5.*49"):
+        env.step(bad)
+
+
+@pytest.mark.java
+def test_same_as_java_vec_client(java):
+    """Self-play pairs stepped with the same masked random actions in the bridge and in Java's
+    `JNIGridnetVecClient` (as gym-microrts drives it): player 0's observation planes, both
+    players' masks, the shaping raw rewards and the dones agree every step."""
+    import jpype
+    from jpype.types import JArray, JInt
+
+    from jaxrts.validation.java import start_jvm
+
+    root = start_jvm()
+    J = java
+    RF = "ai.rewardfunction."
+    rfs = JArray(jpype.JClass(RF + "RewardFunctionInterface"))(
+        [jpype.JClass(RF + n)() for n in ("WinLossRewardFunction", "ResourceGatherRewardFunction",
+                                          "ProduceWorkerRewardFunction",
+                                          "ProduceBuildingRewardFunction", "AttackRewardFunction",
+                                          "ProduceCombatUnitRewardFunction")])
+    Client = jpype.JClass("tests.JNIGridnetVecClient")
+    AI = jpype.JClass("ai.core.AI")
+    client = Client(2, 0, 200, rfs, str(root), ["maps/8x8/basesWorkers8x8A.xml"] * 2,
+                    JArray(AI)([]), J.UnitTypeTable(), False)
+    client.reset([0, 0])
+    env = MicroRTSGridModeVecEnv(num_selfplay_envs=2, max_steps=200, map_paths=[MAP8])
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(4)
+    num_planes = [5, 5, 3, 8, 6]
+    prefix = np.cumsum([0] + num_planes)
+
+    def encode(o):
+        o = o.reshape(len(o), -1).clip(0, np.array([num_planes]).T - 1)
+        planes = np.zeros((64, prefix[-1]), np.int32)
+        for i in range(len(num_planes)):
+            planes[np.arange(64), o[i] + prefix[i]] = 1
+        return planes.reshape(8, 8, -1)
+
+    java_obs = None
+    for t in range(150):
+        jm = np.array(client.getMasks(0))
+        java_mask = jm[..., 1:].reshape(2, 64, 78)
+        np.testing.assert_array_equal(env.get_action_mask(), java_mask, err_msg=f"step {t}")
+        np.testing.assert_array_equal(env.source_unit_mask, jm[..., 0].reshape(2, 64))
+        if java_obs is not None:
+            np.testing.assert_array_equal(obs[0], java_obs[0], err_msg=f"step {t}: P0 planes")
+        a = sample(rng, java_mask)
+        src = env.source_unit_mask
+        java_actions = JArray(JArray(JArray(JInt)))([
+            JArray(JArray(JInt))([JArray(JInt)(np.concatenate([[c], a[e, c]]).astype(np.int32))
+                                  for c in np.flatnonzero(src[e])]) for e in range(2)])
+        resp = client.gameStep(java_actions, [0, 0])
+        java_obs = [encode(np.array(o)) for o in resp.observation]
+        obs, reward, term, trunc, infos = env.step(a)
+        jr = np.array(resp.reward)
+        # Shaping components (gather, worker, building, attack, combat) agree exactly.
+        np.testing.assert_allclose(infos["raw_rewards"][:, 1:], jr[:, 1:], err_msg=f"step {t}")
+        assert (term | trunc).tolist() == np.array(resp.done)[:, 0].astype(bool).tolist()
+    client.close()
