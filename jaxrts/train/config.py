@@ -53,7 +53,7 @@ GRIDNET_MAP_SIZE = (16, 16)
 # known but unported bot (a different error).
 BOT_ALIASES: dict[str, tuple[str, ...]] = {
     "passiveAI": ("PassiveAI",),
-    "randomAI": (),  # gym-microrts' randomAI is RandomBiasedSingleUnitAI
+    "randomAI": ("RandomBiasedSingleUnitAI",),  # gym-microrts' randomAI
     "RandomAI": (),  # the uniform RandomAI of the jar
     "randomBiasedAI": ("RandomBiasedAI",),
     "workerRushAI": ("WorkerRush", "WorkerRushAI"),
@@ -81,15 +81,22 @@ BOT_ALIASES: dict[str, tuple[str, ...]] = {
     "droplet": ("Droplet",),
     "guidedRojoA3N": ("GuidedRojoA3N",),
 }
-_BOT_LOOKUP: dict[str, str] = {}
+_BOT_EXACT: dict[str, str] = {}
+_BOT_FOLDED: dict[str, set[str]] = {}
 for _canon, _aliases in BOT_ALIASES.items():
     for _name in (_canon, *_aliases):
-        _BOT_LOOKUP[_name.lower()] = _canon
+        _BOT_EXACT[_name] = _canon
+        _BOT_FOLDED.setdefault(_name.lower(), set()).add(_canon)
 
 
 def canonical_bot(name: str) -> str | None:
-    """The gym-microrts name of a bot given any of its spellings (case-insensitive), else None."""
-    return _BOT_LOOKUP.get(name.lower())
+    """The gym-microrts name of a bot given any of its spellings, else None. Exact spellings
+    first; otherwise case-insensitively where that is unambiguous (gym's `randomAI` and the
+    jar's `RandomAI` are different bots that differ only in case)."""
+    if name in _BOT_EXACT:
+        return _BOT_EXACT[name]
+    found = _BOT_FOLDED.get(name.lower(), set())
+    return next(iter(found)) if len(found) == 1 else None
 
 
 # Named opponent mixes: `(bot, number of envs)` pairs, in the order the batch concatenates them.

@@ -182,3 +182,10 @@ def test_real_registry_provides_the_stand_in_mix():
     C.validate(TrainConfig())
     with pytest.raises(ConfigError, match="CoacAI"):
         C.validate(C.thesis_config())
+
+
+def test_bot_names_exact_then_unambiguous_case_folding():
+    assert C.canonical_bot("randomAI") == "randomAI" and C.canonical_bot("RandomAI") == "RandomAI"
+    assert C.canonical_bot("RANDOMAI") is None  # ambiguous between the two
+    assert C.canonical_bot("coacai") == "coacAI" and C.canonical_bot("LightRush") == "lightRushAI"
+    assert C.canonical_bot("RandomBiasedSingleUnitAI") == "randomAI"
