@@ -126,7 +126,7 @@ def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats:
         from jaxrts.agents import registry
 
         bot = registry.get_bot("passiveAI")
-        env = env_lib.SingleAgentEnv(config, opponent=bot.policy, opponent_init=bot.init_state)
+        env = env_lib.SingleAgentEnv(config, opponent=bot.policy, opponent_init=bot.init_bot_state)
 
     def act(key, obs):
         return masks_lib.random_valid_rows(key, obs.action_mask, obs.source_mask)

@@ -32,6 +32,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from jaxrts.env import env as env_lib
+from jaxrts.env import observation as obs_lib
 from jaxrts.env import rewards as rewards_lib
 from jaxrts.env.batching import vmap_games
 from jaxrts.env.maps import load_map, stack_params
@@ -83,9 +84,9 @@ def _resolve_bot(entry) -> tuple[Any, Any, str]:
 
         try:
             bot = registry.get_bot(entry)
-        except KeyError as e:
-            raise ValueError(f"ai2s: {e.args[0] if e.args else entry}") from None
-        return bot.policy, bot.init_state, entry
+        except ValueError as e:
+            raise ValueError(f"ai2s: {e}") from None
+        return bot.policy, bot.init_bot_state, entry
     if isinstance(entry, tuple) and len(entry) == 2 and callable(entry[0]):
         return entry[0], entry[1], getattr(entry[0], "__name__", "policy")
     raise ValueError(f"ai2s: each entry must be a bot name (see jaxrts.agents.registry) or a "
@@ -196,7 +197,8 @@ class MicroRTSGridModeVecEnv(gymnasium.vector.VectorEnv):
 
     # -- spaces --------------------------------------------------------------------------------
     def _build_spaces(self):
-        c = self.config.num_channels
+        c = obs_lib.num_channels(self.config.encoding, self.config.terrain_planes,
+                                 self.config.reserved_channel)
         self.single_observation_space = gymnasium.spaces.Box(
             low=0, high=1, shape=(self.height, self.width, c), dtype=np.int32)
         self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space,

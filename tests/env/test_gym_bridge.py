@@ -72,6 +72,26 @@ def test_gym_reward_matrix_sums_the_right_components():
     assert m[names.index("produce_base"), gym_bridge.GYM_REWARD_NAMES.index("ProduceBuilding")]
 
 
+def test_registry_bots_by_gym_name():
+    """ai2s entries by gym-microrts name (`microrts_ai.workerRushAI`) resolve to the ported
+    bots; an unported one is refused at construction, named."""
+    env = MicroRTSGridModeVecEnv(num_bot_envs=2, max_steps=200, map_paths=[MAP8],
+                                 ai2s=[gym_bridge.microrts_ai.workerRushAI,
+                                       gym_bridge.microrts_ai.passiveAI])
+    env.reset(seed=1)
+    rng = np.random.default_rng(1)
+    for _ in range(120):
+        obs, *_ = env.step(sample(rng, env.get_action_mask()))
+    # The worker rush has trained workers by now (a worker takes 50 cycles); the passive bot
+    # never trains.
+    ch = gym_bridge.obs_lib.STANDARD_GYM_CHANNELS
+    enemy_workers = obs[..., ch.index("type_worker")] * obs[..., ch.index("owner_enemy")]
+    assert enemy_workers[0].sum() > enemy_workers[1].sum()
+    with pytest.raises(ValueError, match="ai2s: .*coacAI"):
+        MicroRTSGridModeVecEnv(num_bot_envs=1, ai2s=[gym_bridge.microrts_ai.coacAI],
+                               map_paths=[MAP8])
+
+
 def test_bad_arguments_are_named():
     bot = passive_pair()
     with pytest.raises(ValueError, match="num_selfplay_envs=3"):
