@@ -201,3 +201,57 @@ def make_runner(bot0, bot1, num_envs: int, max_cycles: int | None = None,
     vary them."""
     return jax.jit(lambda params, key: play_games(params, bot0, bot1, num_envs, key, max_cycles,
                                                   record))
+
+
+class RolloutResult(NamedTuple):
+    """Totals of a fixed-length rollout: games finished (over or capped), player 0 and player 1
+    wins, and the final states (for chaining)."""
+
+    finished: jnp.ndarray
+    wins0: jnp.ndarray
+    wins1: jnp.ndarray
+    state: GameState
+
+
+def rollout(params: GameParams, bot0, bot1, num_envs: int, num_cycles: int, key=None,
+            state=None) -> RolloutResult:
+    """`num_cycles` cycles of `num_envs` bot-vs-bot games with automatic reset (a finished game
+    restarts from the map's initial state with fresh bot tables), as one `lax.scan`: constant
+    work per call, the shape a training loop uses for opponent games and what the throughput
+    benchmark times. `params` is one map (shared). Static: the bots, `num_envs`, `num_cycles`."""
+    if key is None:
+        key = jax.random.PRNGKey(0)
+    p0, spec0 = _as_policy(bot0)
+    p1, spec1 = _as_policy(bot1)
+    spec0, spec1 = _batch_spec(spec0, num_envs), _batch_spec(spec1, num_envs)
+    fresh_bs = init_bot_state(params)
+
+    def one_cycle(spec0, spec1, state, bs0, bs1, key):
+        k0, k1 = jax.random.split(key)
+        a0, bs0 = p0(spec0, k0, params, state, bs0, 0)
+        a1, bs1 = p1(spec1, k1, params, state, bs1, 1)
+        new, info = game.step(params, state, a0, a1)
+        done = info.terminated | info.truncated
+        new = game.reset_where(params, new, done)
+        bs0 = jax.tree.map(lambda f, b: jnp.where(done, f, b), fresh_bs, bs0)
+        bs1 = jax.tree.map(lambda f, b: jnp.where(done, f, b), fresh_bs, bs1)
+        return new, bs0, bs1, done, info.terminated & (info.winner == 0), \
+            info.terminated & (info.winner == 1)
+
+    step_all = vmap_games(one_cycle, in_axes=(None if spec0 is None else 0,
+                                              None if spec1 is None else 0, 0, 0, 0, 0))
+    if state is None:
+        state = jax.vmap(lambda _: game.init(params))(jnp.arange(num_envs))
+    bs = jax.vmap(lambda _: fresh_bs)(jnp.arange(num_envs))
+
+    def body(c, _):
+        key, state, bs0, bs1, fin, w0, w1 = c
+        key, sub = jax.random.split(key)
+        state, bs0, bs1, done, a, b = step_all(spec0, spec1, state, bs0, bs1,
+                                               jax.random.split(sub, num_envs))
+        return (key, state, bs0, bs1, fin + jnp.sum(done), w0 + jnp.sum(a), w1 + jnp.sum(b)), None
+
+    z = jnp.zeros((), jnp.int32)
+    (_, state, _, _, fin, w0, w1), _ = jax.lax.scan(body, (key, state, bs, bs, z, z, z), None,
+                                                    length=num_cycles)
+    return RolloutResult(finished=fin, wins0=w0, wins1=w1, state=state)

@@ -1,0 +1,165 @@
+"""The bot registry, the policy contract, the batched runner, and the shared primitives the bots
+are built from (no Java needed; the Java parity of whole games is in test_bot_parity.py)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxrts.agents import abstraction, primitives, registry, runner
+from jaxrts.agents.abstraction import AA_ATTACK, AA_TRAIN, Orders, apply_orders, init_bot_state
+from jaxrts.env import game
+from jaxrts.env.maps import load_map
+from jaxrts.env.state import ActionList
+
+MAP8 = "maps/8x8/basesWorkers8x8A.xml"
+# One compiled runner per batch size (bot specs are traced arguments).
+PLAY = jax.jit(runner.play_games, static_argnames=("num_envs", "max_cycles", "record"))
+
+
+@pytest.fixture(scope="module")
+def params8():
+    return load_map(MAP8)
+
+
+def test_names_and_aliases():
+    for name in ("passiveAI", "workerRushAI", "lightRushAI", "POLightRush", "POWorkerRush",
+                 "POHeavyRush", "PORangedRush", "WorkerRush", "LightRush", "HeavyRush",
+                 "RangedRush", "WorkerDefense", "LightDefense", "HeavyDefense", "RangedDefense",
+                 "WorkerRushPlusPlus", "PassiveAI"):
+        assert registry.get_bot(name).deterministic, name
+    assert registry.get_bot("polightrush").spec is registry.get_bot("LightRush").spec
+    assert registry.get_bot("POLightRush").java_class.endswith("partialobservability.POLightRush")
+    assert len(registry.DETERMINISTIC) == 10
+    with pytest.raises(ValueError, match="unknown bot 'NoSuchBot'"):
+        registry.get_bot("NoSuchBot")
+
+
+def test_random_bots_are_registered_when_present():
+    try:
+        from jaxrts.agents.random_bots import RANDOM_BOTS
+    except ImportError:
+        pytest.skip("jaxrts.agents.random_bots is not there")
+    # gym's randomAI is RandomBiasedSingleUnitAI; Java's RandomAI is RandomAI.
+    assert registry.get_bot("randomAI").java_class == "ai.RandomBiasedSingleUnitAI"
+    assert registry.get_bot("RandomAI").java_class == "ai.RandomAI"
+    assert registry.get_bot("randomBiasedAI").policy is RANDOM_BOTS["randomBiasedAI"]
+    assert not registry.get_bot("randomBiasedAI").deterministic
+
+
+def test_policy_contract(params8):
+    """policy(key, params, state, bot_state, player) -> (ActionList of num_slots entries,
+    bot_state of the same structure); pure (same inputs, same outputs); jittable."""
+    bot = registry.get_bot("WorkerRush")
+    state = game.init(params8)
+    bs = bot.init_bot_state(params8)
+    fn = jax.jit(bot.policy, static_argnums=())
+    al, bs2 = fn(jax.random.PRNGKey(0), params8, state, bs, 1)
+    assert isinstance(al, ActionList) and al.unit.shape == (params8.num_slots,)
+    assert jax.tree.structure(bs2) == jax.tree.structure(bs)
+    al_b, _ = fn(jax.random.PRNGKey(1), params8, state, bs, 1)
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(al), jax.tree.leaves(al_b)))
+    # At t=0 player 1 owns a base and a worker, both free: WorkerRush's base trains a worker
+    # (PRODUCE) and the worker walks to the resource (MOVE).
+    used = np.asarray(al.unit) >= 0
+    assert used.sum() == 2
+    assert sorted(np.asarray(al.action_type)[used].tolist()) == [1, 4]  # a MOVE and a PRODUCE
+
+
+def test_passive_idles_every_free_unit_for_ten_cycles(params8):
+    state = game.init(params8)
+    al, bs = registry.get_bot("PassiveAI").policy(None, params8, state, init_bot_state(params8), 0)
+    used = np.asarray(al.unit) >= 0
+    own = np.nonzero(np.asarray(state.alive) & (np.asarray(state.owner) == 0))[0]
+    assert np.asarray(al.unit)[used].tolist() == sorted(own.tolist(),
+                                                        key=lambda s: int(state.creation_key[s]))
+    assert (np.asarray(al.action_type)[used] == 0).all()
+    assert (np.asarray(al.duration)[used] == 10).all()
+    assert int(jnp.sum(bs.seq >= 0)) == 0
+
+
+def test_table_keeps_first_insertion_order(params8):
+    """LinkedHashMap semantics: a re-assigned unit keeps its place, new units go to the end in
+    call order (phase, then unit order)."""
+    state = game.init(params8)
+    n = params8.num_slots
+    bs = init_bot_state(params8)
+    slots = np.nonzero(np.asarray(state.alive) & (np.asarray(state.owner) >= 0))[0][:3]
+    a, b, c = (int(s) for s in slots)
+    one = lambda s: jnp.arange(n) == s  # noqa: E731
+    o = Orders.empty(n).add(one(b), 0, AA_TRAIN, utype=3).add(one(a), 1, AA_ATTACK, target=c)
+    bs = apply_orders(state, bs, o)
+    assert (int(bs.seq[b]), int(bs.seq[a])) == (0, 1)
+    o = Orders.empty(n).add(one(c), 0, AA_TRAIN, utype=3).add(one(b), 1, AA_ATTACK, target=a)
+    bs = apply_orders(state, bs, o)
+    assert (int(bs.seq[b]), int(bs.seq[a]), int(bs.seq[c])) == (0, 1, 2)
+    assert int(bs.kind[b]) == AA_ATTACK and int(bs.target[b]) == a
+
+
+def test_ring_search_order(params8):
+    """`findBuildingPosition`'s ring order (spec §1.6) against a direct transcription."""
+    W = H = 8
+    for dx, dy in ((3, 3), (0, 0), (7, 2)):
+        order = np.asarray(primitives.ring_order(params8, dx, dy)).reshape(H, W)
+        seen, ref = set(), []
+        for l in range(1, max(W, H)):
+            cells = []
+            if dy - l >= 0:
+                cells += [(x, dy - l) for x in range(dx - l, dx + l + 1)]
+            if dx + l < W:
+                cells += [(dx + l, y) for y in range(dy - l, dy + l + 1)]
+            if dy + l < H:
+                cells += [(x, dy + l) for x in range(dx - l, dx + l + 1)]
+            if dx - l >= 0:
+                cells += [(dx - l, y) for y in range(dy - l, dy + l + 1)]
+            for x, y in cells:
+                if 0 <= x < W and 0 <= y < H and (x, y) not in seen:
+                    seen.add((x, y))
+                    ref.append((x, y))
+        got = sorted(((int(order[y, x]), (x, y)) for y in range(H) for x in range(W)
+                      if order[y, x] < primitives.BIG))
+        assert [c for _, c in got] == ref
+
+
+def test_first_min_breaks_ties_by_unit_order():
+    valid = jnp.array([True, True, True, False])
+    value = jnp.array([3, 1, 1, 0])
+    ckey = jnp.array([0, 9, 4, 1])
+    idx, exists, v = primitives.first_min(valid, value, ckey)
+    assert (int(idx), bool(exists), int(v)) == (2, True, 1)
+
+
+def test_runner_games_are_independent_of_their_batch(params8):
+    """One bot pairing per game: each game's result does not depend on the other games of the
+    batch or on its position in it (one compiled program, the specs permuted)."""
+    names = [("WorkerRush", "LightRush"), ("LightRush", "WorkerRush"), ("PassiveAI", "WorkerRush")]
+
+    def specs(pairs, side):
+        return jax.tree.map(lambda *a: jnp.stack(a),
+                            *[registry.get_bot(p[side]).spec for p in pairs])
+
+    res = PLAY(params8, specs(names, 0), specs(names, 1), num_envs=3, max_cycles=400)
+    perm = [2, 0, 1]
+    shuffled = [names[i] for i in perm]
+    res2 = PLAY(params8, specs(shuffled, 0), specs(shuffled, 1), num_envs=3, max_cycles=400)
+    for k, i in enumerate(perm):
+        assert (int(res2.cycles[k]), int(res2.winner[k])) == (int(res.cycles[i]),
+                                                              int(res.winner[i])), names[i]
+    # WorkerRush beats PassiveAI well within the cap; on this map the WorkerRush-LightRush games
+    # end too (the exact lengths and winners are checked against Java in test_bot_parity.py).
+    assert int(res.winner[2]) == 1 and int(res.cycles[2]) < 400
+    assert np.asarray(res.over).all()
+
+
+def test_runner_accepts_policy_callables_and_stops_at_the_cap(params8):
+    """A plain policy callable works as a bot; games nobody finishes stop at the cap."""
+    def idle(key, params, state, bot_state, player):
+        return ActionList.empty(params.num_slots), bot_state
+
+    res = runner.play_games(params8, idle, idle, 2, max_cycles=30)
+    assert np.asarray(res.cycles).tolist() == [30, 30]
+    assert np.asarray(res.winner).tolist() == [-1, -1] and not np.asarray(res.over).any()
+    with pytest.raises(TypeError, match="BotSpec or a policy"):
+        runner.play_games(params8, "WorkerRush", idle, 1, max_cycles=10)
