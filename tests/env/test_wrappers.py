@@ -16,7 +16,8 @@ from jaxrts.env import masks as masks_lib
 from jaxrts.env import observation as obs_lib
 from jaxrts.env import symmetry as sym
 from jaxrts.env import wrappers as W
-from jaxrts.env.maps import load_map
+from jaxrts.env.batching import vmap_games
+from jaxrts.env.maps import load_map, stack_params
 from jaxrts.env.state import ATTACK, ActionList, AgentRows
 
 DUEL = "maps/test/s11_last_units.xml"  # p0 Worker (2,3) next to p1 Worker (3,3): short games
@@ -55,8 +56,13 @@ def passive_list(key, params, state, opp_state, player):
 
 
 def rollout(env, params, key, steps, policy):
-    """`steps` steps of `policy(key, obs)` (jitted); per step: the observation acted on, the
-    state, the action, and the step's outputs."""
+    """`rollout_fn`, jitted, on the host."""
+    return jax.device_get(jax.jit(lambda k: rollout_fn(env, params, k, steps, policy))(key))
+
+
+def rollout_fn(env, params, key, steps, policy):
+    """`steps` steps of `policy(key, obs)`; per step: the observation acted on, the state, the
+    action, and the step's outputs."""
 
     def body(carry, k):
         obs, state = carry
@@ -66,11 +72,8 @@ def rollout(env, params, key, steps, policy):
         return (obs2, state2), dict(obs=obs, state=state, action=action, reward=reward,
                                     term=term, trunc=trunc, info=info, state2=state2)
 
-    def run(key):
-        obs, state = env.reset(key, params)
-        return jax.lax.scan(body, (obs, state), jax.random.split(key, steps))[1]
-
-    return jax.device_get(jax.jit(run)(key))
+    obs, state = env.reset(key, params)
+    return jax.lax.scan(body, (obs, state), jax.random.split(key, steps))[1]
 
 
 def at(tree, t):
@@ -163,12 +166,26 @@ def test_stats_selfplay_outcomes_per_seat():
     assert out["info"]["raw_rewards"].shape == (20, 2, 9)
 
 
-def test_full_stack_selfplay_extended():
+def np_flip(values, mode, w, h, last=None):
+    """numpy reference flip of `(..., Hp, Wp, X)` values on the true `w x h` board, then the
+    last axis permuted by `last`."""
+    out = np.array(values)
+    region = out[..., :h, :w, :]
+    if mode & 1:
+        region = region[..., :, ::-1, :]
+    if mode & 2:
+        region = region[..., ::-1, :, :]
+    out[..., :h, :w, :] = region
+    return out if last is None else out[..., np.asarray(last)]
+
+
+def test_full_stack_selfplay_extended_batched():
     """The thesis's stack, Symmetry(Reserved(FrameStack(Stats(env)))), on self-play with the
-    extended encoding and filtered masks: the planes are the flipped stack of the last k frames
-    plus the reserved channel, masks are flipped and not stacked, the terminal observation is
-    the ended episode's (its frames, its reservations, its mode), and rows sampled from the
-    flipped masks are never invalid in the engine."""
+    extended encoding and filtered masks, batched with `vmap_games` over an 8x8 map and a 7x7 map
+    padded to 8x8 (each env with its own mode and true size): the planes are the flipped stack of
+    the last k frames plus the reserved channel, masks are flipped and not stacked, the terminal
+    observation is the ended episode's (its frames, its reservations, its mode), padding stays
+    zero, and rows sampled from the flipped masks are never invalid in the engine."""
     k = 2
     config = env_lib.EnvConfig(encoding="extended", filtered_masks=True)
     base = SelfPlayWithFinalState(config)
@@ -178,51 +195,81 @@ def test_full_stack_selfplay_extended():
     assert len(names) == k * c + 1 and names[-1] == obs_lib.RESERVED_CHANNEL
     assert names[0] == "t-1/hp" and names[c] == "t-0/hp"
     assert len(sym.direction_groups(names)) == 5 * k
-    game_params = load_map(MAP8).replace(max_cycles=jnp.asarray(12, jnp.int32))
-    params = env_lib.make_params(game_params)
+    maps = [load_map(MAP8), load_map(DUEL, pad_to=(8, 8))]
+    sizes = [(8, 8), (7, 7)]
+    params = env_lib.make_params(stack_params(
+        [m.replace(max_cycles=jnp.asarray(12, jnp.int32)) for m in maps]))
 
     def policy(key, obs):
         return jnp.stack([masks_lib.random_valid_rows(kk, obs.action_mask[i], obs.source_mask[i])
                           for i, kk in enumerate(jax.random.split(key))])
 
+    def run(key, p):
+        """The wrapped rollout plus, per step, the bare env's view of the state acted on and of
+        the terminal state, with their reserved cells."""
+
+        def view(g):
+            o = base.observe(p, g)
+            return o, obs_lib.reserved_cells(p.game, g)
+
+        def body(carry, kk):
+            obs, state = carry
+            ka, ks = jax.random.split(kk)
+            action = policy(ka, obs)
+            obs2, state2, reward, term, trunc, info = env.step(ks, state, action, p)
+            return (obs2, state2), dict(
+                obs=obs, mode=state.mode, term=term, trunc=trunc, view=view(state.game),
+                final_view=view(info["final_state"]), final_obs=info["final_observation"],
+                invalid=info["step_info"].invalid, issued=info["step_info"].issued_type,
+                length=info["episode"].length)
+
+        obs, state = env.reset(key, p)
+        return jax.lax.scan(body, (obs, state), jax.random.split(key, steps))[1]
+
     steps = 30
-    out = rollout(env, params, jax.random.PRNGKey(2), steps, policy)
-    assert out["obs"].planes.shape == (steps, 2, 8, 8, k * c + 1)
-    assert out["obs"].action_mask.shape == (steps, 2, 64, 78)
-    assert not out["info"]["step_info"].invalid.any()
-    assert out["info"]["step_info"].issued_type.max() > 0  # units did act
-    done = np.flatnonzero(out["term"] | out["trunc"])
-    assert done.tolist() == [11, 23]
-    modes = out["state"].mode
+    keys = jax.random.split(jax.random.PRNGKey(2), 2)
+    batch = jax.device_get(jax.jit(vmap_games(run))(keys, params))
+    assert not batch["invalid"].any()
+    assert batch["issued"].max() > 0  # units did act
+    assert batch["obs"].planes.shape == (2, steps, 2, 8, 8, k * c + 1)
+    assert batch["obs"].action_mask.shape == (2, steps, 2, 64, 78)
+    # The 7x7 map's padding row and column are zero in every view, whatever the mode.
+    assert not batch["obs"].planes[1, :, :, 7].any() and not batch["obs"].planes[1, :, :, :, 7].any()
+    for i, (h, w) in enumerate(sizes):
+        out = at(batch, i)
+        done = np.flatnonzero(out["term"] | out["trunc"])
+        if i == 0:
+            assert done.tolist() == [11, 23] and out["length"][done].tolist() == [12, 12]
+        view, final_view = out["view"], out["final_view"]
 
-    def expected(t, game_states, mode):
-        """Flipped [frames..., reserved] of the states `game_states` (oldest first)."""
-        p = [base.observe(params, g) for g in game_states]
-        planes = jnp.concatenate([o.planes for o in p], axis=-1)
-        res = obs_lib.reserved_cells(game_params, game_states[-1]).reshape(8, 8, 1)
-        planes = jnp.concatenate([planes, jnp.broadcast_to(res, (2, 8, 8, 1)).astype(
-            planes.dtype)], axis=-1)
-        perm = sym.obs_channel_permutation(mode, names)
-        mask, source = sym.flip_mask(p[-1].action_mask, p[-1].source_mask, mode, game_params)
-        return sym.flip_obs(planes, mode, game_params, perm), mask, source
+        def expected(frames, reserved, mode):
+            """Flipped [frames..., reserved] (frames: plane arrays, oldest first)."""
+            res = np.broadcast_to(reserved.reshape(1, 8, 8, 1), (2, 8, 8, 1))
+            planes = np.concatenate(list(frames) + [res.astype(np.float32)], axis=-1)
+            return np_flip(planes, mode, w, h, sym.obs_channel_permutation(mode, names))
 
-    games = out["state"].game
-    for t in (0, 1, 5, done[0] + 1, done[0] + 2):
-        first = t == 0 or t - 1 in done  # the stack was refilled at this reset
-        frames = [at(games, t)] * k if first else [at(games, t - 1), at(games, t)]
-        planes, mask, source = expected(t, frames, int(modes[t]))
-        np.testing.assert_allclose(out["obs"].planes[t], planes, err_msg=f"step {t}")
-        np.testing.assert_array_equal(out["obs"].action_mask[t], mask)
-        np.testing.assert_array_equal(out["obs"].source_mask[t], source)
-    # The terminal observation: the ended episode's last frames, the terminal state's
-    # reservations, flipped with that episode's mode.
-    for t in done:
-        final_game = at(out["info"]["final_state"], t)
-        planes, mask, _ = expected(t, [at(games, t), final_game], int(modes[t]))
-        np.testing.assert_allclose(out["info"]["final_observation"].planes[t], planes)
-        np.testing.assert_array_equal(out["info"]["final_observation"].action_mask[t], mask)
-    # Stats flow through the stack, mode is redrawn per episode (drawn from the reset key).
-    assert out["info"]["episode"].length[done].tolist() == [12, 12]
+        def mask_of(o, mode):
+            m = o.action_mask.reshape(2, 8, 8, 78)
+            return np_flip(m, mode, w, h, sym.MASK_PERM[mode]).reshape(2, 64, 78)
+
+        for t in range(steps):
+            m = int(out["mode"][t])
+            first = t == 0 or t - 1 in done  # the stack was refilled at this reset
+            now = view[0].planes[t]
+            frames = [now] * k if first else [view[0].planes[t - 1], now]
+            np.testing.assert_array_equal(out["obs"].planes[t],
+                                          expected(frames, view[1][t], m), err_msg=f"{i} {t}")
+            np.testing.assert_array_equal(out["obs"].action_mask[t], mask_of(at(view[0], t), m))
+            np.testing.assert_array_equal(
+                out["obs"].source_mask[t],
+                np_flip(view[0].source_mask[t].reshape(2, 8, 8, 1), m, w, h).reshape(2, 64))
+            # The terminal observation: the ended episode's last frames, the terminal state's
+            # reservations, flipped with that episode's mode (equal to the next view if not done).
+            final = [now, final_view[0].planes[t]]
+            np.testing.assert_array_equal(out["final_obs"].planes[t],
+                                          expected(final, final_view[1][t], m))
+            np.testing.assert_array_equal(out["final_obs"].action_mask[t],
+                                          mask_of(at(final_view[0], t), m))
 
 
 def test_modes_cover_all_four_and_can_be_restricted():
@@ -279,3 +326,4 @@ def test_reserved_obs_needs_the_terminal_state():
     else:
         with pytest.raises(ValueError, match="final_state"):
             jax.eval_shape(env.step, key, state, action, params)
+
