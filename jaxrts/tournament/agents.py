@@ -37,12 +37,21 @@ class AgentError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class JaxAgent:
-    """A JAX policy with its memory. `kind`: "list" (ActionList) or "rows" (AgentRows)."""
+    """A JAX policy with its memory. `kind`: "list" (ActionList) or "rows" (AgentRows).
+
+    `program` / `data` (optional): the policy is `program(*data, key, params, state, bot_state,
+    player)` with `data` a tuple of array pytrees. Agents with the same `program` (and the same
+    `init_state` and data shapes) are compiled once and told apart by their data at run time;
+    the abstraction-layer bots are one such program (`jaxrts.agents.rush.scripted_policy` with a
+    `BotSpec`), so six of them cost one compile, not six. `build_jax_agent` fills these in from a
+    `functools.partial` policy."""
 
     name: str
     kind: str
     policy: Callable
     init_state: Callable[[Any, int], Any]
+    program: Callable | None = None
+    data: tuple | None = None
 
     def __post_init__(self):
         if self.kind not in ("list", "rows"):
@@ -87,7 +96,12 @@ def _no_state(params, player):
     return ()
 
 
+_INIT_WRAPPERS: dict = {}
+
+
 def _init_fn(entry) -> Callable:
+    """The entry's `init_state(params, player)`; one wrapper object per underlying function, so
+    that agents sharing a program also share (`is`) their init."""
     for attr in ("init_state", "init", "init_bot_state", "initial_state"):
         fn = getattr(entry, attr, None)
         if callable(fn):
@@ -95,8 +109,29 @@ def _init_fn(entry) -> Callable:
                 n = len(inspect.signature(fn).parameters)
             except (TypeError, ValueError):
                 n = 2
-            return fn if n >= 2 else (lambda params, player, fn=fn: fn(params))
+            if n >= 2:
+                return fn
+            if fn not in _INIT_WRAPPERS:
+                _INIT_WRAPPERS[fn] = lambda params, player, fn=fn: fn(params)
+            return _INIT_WRAPPERS[fn]
     return _no_state
+
+
+def _shared_program(policy):
+    """`(func, args)` of a `functools.partial(func, *args)` whose args are all array pytrees
+    (data, not configuration), else `(None, None)`."""
+    import functools
+
+    import jax
+    import numpy as np
+
+    if not isinstance(policy, functools.partial) or policy.keywords or not policy.args:
+        return None, None
+    leaves = jax.tree.leaves(policy.args)
+    if not leaves or not all(hasattr(x, "dtype") and hasattr(x, "shape") for x in leaves):
+        return None, None
+    del np
+    return policy.func, tuple(policy.args)
 
 
 def build_jax_agent(spec, sampling: str = "deterministic") -> JaxAgent:
@@ -104,13 +139,15 @@ def build_jax_agent(spec, sampling: str = "deterministic") -> JaxAgent:
     if spec.type == "jax":
         table = _jax_table()
         lower = {k.lower(): k for k in table}
-        key = lower.get(str(spec.bot).lower())
+        key = spec.bot if spec.bot in table else lower.get(str(spec.bot).lower())
         if key is None:
             raise AgentError(f"agent {spec.name!r}: unknown JAX bot {spec.bot!r}; known: "
                              f"{', '.join(table)}")
         entry = table[key]
         policy = entry if callable(entry) and not hasattr(entry, "policy") else entry.policy
-        return JaxAgent(name=spec.name, kind="list", policy=policy, init_state=_init_fn(entry))
+        program, data = _shared_program(policy)
+        return JaxAgent(name=spec.name, kind="list", policy=policy, init_state=_init_fn(entry),
+                        program=program, data=data)
     if spec.type == "checkpoint":
         return _load_checkpoint(spec, deterministic=(sampling == "deterministic"))
     raise AgentError(f"agent {spec.name!r}: a {spec.type} agent is not a JAX agent")

@@ -16,7 +16,8 @@ stochastic action sampling, the seed, the output directory and optional trace sa
   "sampling": "deterministic",
   "seed": 0,
   "output_dir": "runs/tournament/bots",
-  "save_traces": false
+  "save_traces": false,
+  "batch": "map"
 }
 ```
 
@@ -76,6 +77,9 @@ class TournamentConfig:
     name: str = "tournament"
     utt_version: int = 1
     chunk_steps: int = 500
+    # "map": all of a map's games in one vmapped batch; "matchup": one batch per matchup and
+    # seat order (fewer wasted steps per game, more batches).
+    batch: str = "map"
     alpha: float = metrics.DEFAULT_ALPHA
     m: int = metrics.DEFAULT_M
     alpha_sweep: tuple[float, ...] = metrics.DEFAULT_ALPHA_SWEEP
@@ -153,8 +157,8 @@ def _agent(i: int, raw: Any, known_jax: Sequence[str] | None,
     if raw.get("path") is not None:
         _fail(f"{where}.path", f"only checkpoint agents have a path ({typ} agent)")
     known = known_jax if typ == "jax" else known_java
-    if known is not None:
-        lower = {k.lower(): k for k in known}
+    if known is not None and bot not in known:  # an exact name first (gym's "randomAI" is
+        lower = {k.lower(): k for k in known}   # not Java's "RandomAI"), then any case
         if bot.lower() not in lower:
             _fail(f"{where}.bot", f"unknown {typ} bot {bot!r}; known: {', '.join(known)}")
         bot = lower[bot.lower()]
@@ -250,6 +254,10 @@ def config_from_dict(raw: dict, base_dir: str | Path = ".", *,
             or any(isinstance(x, bool) or not isinstance(x, (int, float)) or x < 0 for x in sweep)):
         _fail("alpha_sweep", f"a non-empty list of numbers >= 0 is needed, got {sweep!r}")
     kw["alpha_sweep"] = tuple(float(x) for x in sweep)
+    b = raw.get("batch", "map")
+    if b not in ("map", "matchup"):
+        _fail("batch", f"{b!r} is not one of map, matchup")
+    kw["batch"] = b
     st = raw.get("save_traces", False)
     if not isinstance(st, bool):
         _fail("save_traces", f"true or false, got {st!r}")

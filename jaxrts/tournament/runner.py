@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import itertools
 import json
 import os
@@ -195,6 +196,8 @@ class _Program:
 
         self.params = params
         self.agents0, self.agents1 = tuple(agents0), tuple(agents1)
+        self.groups0, self.where0 = _groups(self.agents0)
+        self.groups1, self.where1 = _groups(self.agents1)
         self.chunk_steps = int(chunk_steps)
         self.trace = bool(trace)
         self._pad0 = _action_capacity(params, self.agents0, 0)
@@ -202,31 +205,43 @@ class _Program:
         self._init = jax.jit(self._init_impl)
         self._chunk = jax.jit(self._chunk_impl)
 
+    def seat_index(self, seat: int, name: str) -> np.ndarray:
+        """The runtime index `(group, member)` of agent `name` on `seat`."""
+        agents, where = (self.agents0, self.where0) if seat == 0 else (self.agents1, self.where1)
+        k = [a.name for a in agents].index(name)
+        return np.asarray(where[k], np.int32)
+
     # -- per game ----------------------------------------------------------------------------
-    def _policy(self, agents, pad, player, idx, key, state, states):
+    def _policy(self, groups, pad, player, idx, key, state, states):
         import jax
 
-        def branch(k):
+        def branch(b):
+            grp = groups[b]
+
             def f(key, state, states):
-                action, new = agents[k].policy(key, self.params, state, states[k], player)
-                return _pad_action(action, pad), states[:k] + (new,) + states[k + 1:]
+                if grp.program is None:
+                    action, new = grp.policy(key, self.params, state, states[b], player)
+                else:
+                    data = jax.tree.map(lambda x: x[idx[1]], grp.data)
+                    action, new = grp.program(*data, key, self.params, state, states[b], player)
+                return _pad_action(action, pad), states[:b] + (new,) + states[b + 1:]
             return f
 
-        if len(agents) == 1:
+        if len(groups) == 1:
             return branch(0)(key, state, states)
-        return jax.lax.switch(idx, [branch(k) for k in range(len(agents))], key, state, states)
+        return jax.lax.switch(idx[0], [branch(b) for b in range(len(groups))], key, state,
+                              states)
 
     def _init_impl(self, key_data):
         import jax
+        import jax.numpy as jnp
 
         from jaxrts.env import game
 
         def one(kd):
             state = game.init(self.params)
-            s0 = tuple(a.init_state(self.params, 0) for a in self.agents0)
-            s1 = tuple(a.init_state(self.params, 1) for a in self.agents1)
-            import jax.numpy as jnp
-
+            s0 = tuple(g.init_state(self.params, 0) for g in self.groups0)
+            s1 = tuple(g.init_state(self.params, 1) for g in self.groups1)
             return {"state": state, "s0": s0, "s1": s1, "key": jax.random.wrap_key_data(kd),
                     "done": jnp.zeros((), bool), "winner": jnp.full((), -1, jnp.int32),
                     "cycles": jnp.zeros((), jnp.int32), "terminated": jnp.zeros((), bool)}
@@ -240,8 +255,8 @@ class _Program:
         from jaxrts.env import game
 
         key, k0, k1 = jax.random.split(g["key"], 3)
-        a0, s0 = self._policy(self.agents0, self._pad0, 0, idx0, k0, g["state"], g["s0"])
-        a1, s1 = self._policy(self.agents1, self._pad1, 1, idx1, k1, g["state"], g["s1"])
+        a0, s0 = self._policy(self.groups0, self._pad0, 0, idx0, k0, g["state"], g["s0"])
+        a1, s1 = self._policy(self.groups1, self._pad1, 1, idx1, k1, g["state"], g["s1"])
         state, info = game.step(self.params, g["state"], a0, a1)
         end = info.terminated | info.truncated
         newly = ~g["done"] & end
@@ -256,7 +271,12 @@ class _Program:
 
         from jaxrts.env.batching import vmap_games
 
-        step = vmap_games(lambda g: self._step_game(idx0, idx1, g))
+        # idx = (branch, member): the branch is one scalar for the whole batch (unbatched, so
+        # `lax.switch` really runs one policy), the member (which agent of a shared program) is
+        # per game.
+        step = vmap_games(lambda i0, i1, g: self._step_game(i0, i1, g),
+                          in_axes=((None, 0), (None, 0), 0))
+        step = functools.partial(step, idx0, idx1)
         if self.trace:
             def body(c, _):
                 c = step(c)
@@ -276,16 +296,18 @@ class _Program:
         return carry, None
 
     # -- host --------------------------------------------------------------------------------
-    def play(self, key_data: np.ndarray, idx0: int, idx1: int, on_finished):
+    def play(self, key_data: np.ndarray, idx0, idx1, on_finished):
         """Play a batch of games to the end; `on_finished(indices, winner, cycles, terminated,
-        traces)` is called after each chunk with the games that ended in it."""
+        traces)` is called after each chunk with the games that ended in it. `idx0`/`idx1`:
+        `(branch, members)` of each seat, the branch one int, `members` one per game."""
         import jax
         import jax.numpy as jnp
 
         carry = self._init(jnp.asarray(key_data))
         reported = np.zeros(len(key_data), bool)
         snaps = []
-        i0, i1 = jnp.asarray(idx0, jnp.int32), jnp.asarray(idx1, jnp.int32)
+        i0 = (jnp.asarray(idx0[0], jnp.int32), jnp.asarray(idx0[1], jnp.int32))
+        i1 = (jnp.asarray(idx1[0], jnp.int32), jnp.asarray(idx1[1], jnp.int32))
         while not reported.all():
             carry, snap = self._chunk(carry, i0, i1)
             if snap is not None:
@@ -300,6 +322,45 @@ class _Program:
                             np.asarray(carry["cycles"])[new],
                             np.asarray(carry["terminated"])[new], traces)
                 reported[new] = True
+
+
+@dataclasses.dataclass
+class _Group:
+    """One `lax.switch` branch: a policy of its own, or a shared program with stacked data."""
+
+    policy: object
+    program: object
+    init_state: object
+    data: object = None
+    members: list = dataclasses.field(default_factory=list)
+
+
+def _groups(agents):
+    """Branches for the agents of one seat and each agent's `(branch, member)` index."""
+    import jax
+    import jax.numpy as jnp
+
+    groups, where, datas = [], [], []
+    for a in agents:
+        for b, g in enumerate(groups):
+            if (a.program is not None and g.program is a.program
+                    and g.init_state is a.init_state
+                    and jax.tree.structure(a.data) == jax.tree.structure(datas[b][0])
+                    and all(np.shape(x) == np.shape(y) for x, y in
+                            zip(jax.tree.leaves(a.data), jax.tree.leaves(datas[b][0])))):
+                where.append((b, len(g.members)))
+                g.members.append(a.name)
+                datas[b].append(a.data)
+                break
+        else:
+            where.append((len(groups), 0))
+            groups.append(_Group(policy=a.policy, program=a.program, init_state=a.init_state,
+                                 members=[a.name]))
+            datas.append([a.data])
+    for g, d in zip(groups, datas):
+        if g.program is not None:
+            g.data = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *d)
+    return groups, where
 
 
 def _action_capacity(params, agents, player):
@@ -459,37 +520,46 @@ class Tournament:
         for name, ag in self.jax_agents.items():
             kinds.setdefault(ag.kind, []).append(name)
         programs = {}
-        # Batches: one per (ordered pair of agents): the games of a matchup with the same seats.
+        # "matchup": one batch per matchup and seat order; "map": one batch per pair of policy
+        # branches (kinds and programs) holding every such game of the map. Either way a
+        # batch's seats each run one branch (a real `lax.switch`), and agents sharing a program
+        # are told apart per game by their data.
         batches: dict[tuple, list] = {}
         for g in games:
-            batches.setdefault((g[1], g[2], g[4], g[5]), []).append(g)
-        trace_dir = self.out / "traces" / stem
-        for (a, b, p0, p1), batch in batches.items():
-            k0, k1 = self.jax_agents[p0].kind, self.jax_agents[p1].kind
+            k0, k1 = self.jax_agents[g[4]].kind, self.jax_agents[g[5]].kind
             if (k0, k1) not in programs:
                 programs[(k0, k1)] = _Program(
                     params, [self.jax_agents[n] for n in kinds[k0]],
                     [self.jax_agents[n] for n in kinds[k1]], cfg.chunk_steps, cfg.save_traces)
             prog = programs[(k0, k1)]
-            key_data = np.stack([game_key_data(cfg.seed, stem, p0, p1, g[3]) for g in batch])
+            b0, b1 = prog.seat_index(0, g[4])[0], prog.seat_index(1, g[5])[0]
+            key = (k0, k1, b0, b1) if cfg.batch == "map" else (k0, k1, g[1], g[2], g[4], g[5])
+            batches.setdefault(key, []).append(g)
+        trace_dir = self.out / "traces" / stem
+        for key, batch in batches.items():
+            prog = programs[key[:2]]
+            key_data = np.stack([game_key_data(cfg.seed, stem, g[4], g[5], g[3]) for g in batch])
+            w0 = np.stack([prog.seat_index(0, g[4]) for g in batch])
+            w1 = np.stack([prog.seat_index(1, g[5]) for g in batch])
+            idx0, idx1 = (int(w0[0, 0]), w0[:, 1]), (int(w1[0, 0]), w1[:, 1])
 
-            def finished(idx, winner, cycles, terminated, traces, batch=batch, p0=p0, p1=p1,
-                         a=a, b=b):
-                recs = [make_record(stem, a, b, batch[i][3], p0, p1, winner[j], cycles[j],
-                                    terminated[j], "jax") for j, i in enumerate(idx)]
-                if traces is not None:
-                    trace_dir.mkdir(parents=True, exist_ok=True)
-                    for j, i in enumerate(idx):
+            def finished(idx, winner, cycles, terminated, traces, batch=batch):
+                recs = []
+                for j, i in enumerate(idx):
+                    _, a, b, gi, p0, p1 = batch[i]
+                    recs.append(make_record(stem, a, b, gi, p0, p1, winner[j], cycles[j],
+                                            terminated[j], "jax"))
+                    if traces is not None:
+                        trace_dir.mkdir(parents=True, exist_ok=True)
                         n = int(cycles[j])
-                        np.savez_compressed(
-                            trace_dir / f"{a}_vs_{b}_g{batch[i][3]}.npz",
-                            agent_p0=p0, agent_p1=p1, winner=int(winner[j]),
-                            **{k: v[:n, i] for k, v in traces.items()})
+                        np.savez_compressed(trace_dir / f"{a}_vs_{b}_g{gi}.npz", agent_p0=p0,
+                                            agent_p1=p1, winner=int(winner[j]),
+                                            **{k: v[:n, i] for k, v in traces.items()})
                 sink.write(recs)
                 if bar:
-                    bar.update(len(recs), f"{stem} {p0} vs {p1}")
+                    bar.update(len(recs), f"{stem} ({len(batch)} games in the batch)")
 
-            prog.play(key_data, kinds[k0].index(p0), kinds[k1].index(p1), finished)
+            prog.play(key_data, idx0, idx1, finished)
 
 
 def run_tournament(config: TournamentConfig, output_dir=None, progress: bool = True,
