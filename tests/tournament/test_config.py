@@ -136,3 +136,12 @@ def test_default_bot_lists_include_the_java_competition_bots():
     names = java_bot_names()
     for b in ("CoacAI", "Mayari", "Droplet", "MixedBot", "Tiamat", "NaiveMCTS", "WorkerRush"):
         assert b in names
+
+
+@pytest.mark.parametrize("name", ["bots", "java", "thesis"])
+def test_experiment_configs_validate(name):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    c = load_config(root / "experiments" / "configs" / f"tournament_{name}.json")
+    assert c.games_per_matchup % 2 == 0 and len(c.agents) >= 3

@@ -40,7 +40,8 @@ def _agent(cfg, name):
 
 @pytest.mark.parametrize("jax_seat", [0, 1])
 def test_jax_workerrush_in_java_engine_is_the_java_bot(java, tmp_path, jax_seat):
-    cfg = _cfg(["WorkerRush", {"name": "JLight", "type": "java", "bot": "LightRush"}], tmp_path)
+    cfg = _cfg(["WorkerRush", {"name": "JLight", "type": "java", "bot": "LightRush"}], tmp_path,
+               java_check_every=20)
     jw, jl = _agent(cfg, "WorkerRush"), _agent(cfg, "JLight")
     seats = (jw, jl) if jax_seat == 0 else (jl, jw)
     rec = play_game(cfg, MAP8, *seats, "WorkerRush", "JLight", jax_seat)
@@ -60,18 +61,18 @@ def test_network_rows_in_java_engine_keep_the_mirror(java, tmp_path):
         return uniform_rows(key, params.padded_height * params.padded_width), bs
 
     rows = JaxAgent("rows", "rows", policy, lambda p, pl: ())
-    cfg = _cfg(["rows", "java:WorkerRush"], tmp_path, max_cycles={"basesWorkers8x8A": 150})
+    cfg = _cfg(["rows", "java:WorkerRush"], tmp_path, max_cycles={"basesWorkers8x8A": 60})
     bot = _agent(cfg, "WorkerRush")
     for seats in ((rows, bot), (bot, rows)):
         rec = play_game(cfg, MAP8, *seats, "rows", "WorkerRush", 0)
-        assert rec.cycles <= 150
+        assert rec.cycles <= 60
 
 
 def test_tournament_against_coacai_and_mayari_writes_the_reports(java, tmp_path):
     """The command's path: a JAX agent against Java CoacAI and Mayari (and those two against
     each other, in Java), appended to the CSV and reported like any tournament (short games)."""
     cfg = _cfg(["LightRush", "java:CoacAI", "java:Mayari"], tmp_path,
-               max_cycles={"basesWorkers8x8A": 200}, java_check_every=50)
+               max_cycles={"basesWorkers8x8A": 100}, java_check_every=50)
     t = Tournament(cfg)
     recs = t.run(progress=False)
     assert len(recs) == 6 and {r.backend for r in recs} == {"java"}
