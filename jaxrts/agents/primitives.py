@@ -38,13 +38,30 @@ def d1_matrix(state: GameState):
     return jnp.abs(x[:, None] - x[None, :]) + jnp.abs(y[:, None] - y[None, :])
 
 
-def closest_units(state: GameState, target_mask):
-    """For every slot (row): the first-min-d1 slot among `target_mask` (unit order ties),
-    `(index (N,), exists (N,))`. `target_mask` is `(N,)` (the same candidates for every row) or
-    `(N, N)`."""
-    mask = jnp.broadcast_to(target_mask, (state.alive.shape[0],) * 2)
-    idx, exists, _ = first_min(mask, d1_matrix(state), state.creation_key[None, :])
-    return idx, exists
+def unit_rank(state: GameState):
+    """Each slot's position in the unit list (ascending creation key among alive slots; dead
+    slots after them) and the slots in that order."""
+    n = state.alive.shape[0]
+    order = jnp.argsort(jnp.where(state.alive, state.creation_key, BIG)).astype(jnp.int32)
+    return jnp.zeros((n,), jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32)), order
+
+
+def first_min_ranked(valid, value, rank):
+    """`first_min` with ties broken by a precomputed unit-list `rank` (0..N-1), in one pass:
+    the key `value * N + rank` is unique per slot. `value` must be small and non-negative (board
+    distances). Returns `(index, exists, value)`."""
+    n = valid.shape[-1]
+    key = jnp.where(valid, value * n + rank, BIG)
+    idx = jnp.argmin(key, axis=-1).astype(jnp.int32)
+    kmin = jnp.min(key, axis=-1)
+    return idx, kmin < BIG, kmin // n
+
+
+def rank_within(mask, order):
+    """Each slot's position among the `mask` slots in unit order (`order` from `unit_rank`);
+    meaningful where `mask`."""
+    pos = jnp.cumsum(mask[order].astype(jnp.int32)) - 1
+    return jnp.zeros(mask.shape, jnp.int32).at[order].set(pos)
 
 
 def ckey_at(state: GameState, slot):

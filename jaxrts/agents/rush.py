@@ -44,22 +44,21 @@ class Ctx:
         self.cost = utt.cost
         self.ckey = state.creation_key
         self.d1 = P.d1_matrix(state)
-        self.closest_enemy, self.has_enemy, self.enemy_dist = P.first_min(
-            self.enemy[None, :], self.d1, self.ckey[None, :])
+        self.unit_rank, self.order = P.unit_rank(state)
+        r = self.unit_rank[None, :]
+        self.closest_enemy, self.has_enemy, self.enemy_dist = P.first_min_ranked(
+            self.enemy[None, :], self.d1, r)
         resource = state.alive & (self.ut == RESOURCE)
-        self.closest_res, self.has_res, _ = P.first_min(resource[None, :], self.d1,
-                                                        self.ckey[None, :])
+        self.closest_res, self.has_res, _ = P.first_min_ranked(resource[None, :], self.d1, r)
         stockpile = self.own & rules.by_type(utt.is_stockpile, self.ut)
-        self.closest_base, self.has_base, _ = P.first_min(stockpile[None, :], self.d1,
-                                                          self.ckey[None, :])
+        self.closest_base, self.has_base, _ = P.first_min_ranked(stockpile[None, :], self.d1, r)
 
     def count(self, mask):
         return jnp.sum(mask).astype(jnp.int32)
 
     def rank(self, mask):
         """Each slot's position among `mask` in unit order (meaningful where `mask`)."""
-        before = mask[None, :] & (self.ckey[None, :] < self.ckey[:, None])
-        return jnp.sum(before, axis=1).astype(jnp.int32)
+        return P.rank_within(mask, self.order)
 
     def harvest_orders(self, orders: Orders, mask, phase) -> Orders:
         """The rush family's harvest assignment (§3.0): nearest resource and nearest own base from

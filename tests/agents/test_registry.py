@@ -163,3 +163,27 @@ def test_runner_accepts_policy_callables_and_stops_at_the_cap(params8):
     assert np.asarray(res.winner).tolist() == [-1, -1] and not np.asarray(res.over).any()
     with pytest.raises(TypeError, match="BotSpec or a policy"):
         runner.play_games(params8, "WorkerRush", idle, 1, max_cycles=10)
+
+
+def test_ranked_queries_agree_with_first_min():
+    """The one-pass nearest-unit query and the in-mask ranks equal the direct definitions."""
+    rng = np.random.default_rng(0)
+    n = 40
+    for _ in range(20):
+        alive = rng.random(n) < 0.7
+        ckey = rng.permutation(200)[:n]
+        state = type("S", (), {})()
+        state.alive, state.creation_key = jnp.asarray(alive), jnp.asarray(ckey)
+        rank, order = primitives.unit_rank(state)
+        valid = jnp.asarray(alive & (rng.random((n, n)) < 0.3))
+        value = jnp.asarray(rng.integers(0, 6, (n, n)))
+        a = primitives.first_min(valid, value, jnp.asarray(ckey)[None, :])
+        b = primitives.first_min_ranked(valid, value, rank[None, :])
+        ex = np.asarray(a[1])
+        assert np.array_equal(ex, np.asarray(b[1]))
+        assert np.array_equal(np.asarray(a[0])[ex], np.asarray(b[0])[ex])
+        assert np.array_equal(np.asarray(a[2])[ex], np.asarray(b[2])[ex])
+        mask = alive & (rng.random(n) < 0.5)
+        within = np.asarray(primitives.rank_within(jnp.asarray(mask), order))
+        expect = {s: i for i, s in enumerate(sorted(np.nonzero(mask)[0], key=lambda s: ckey[s]))}
+        assert all(within[s] == r for s, r in expect.items())
