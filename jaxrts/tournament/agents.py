@@ -52,6 +52,9 @@ class JaxAgent:
     init_state: Callable[[Any, int], Any]
     program: Callable | None = None
     data: tuple | None = None
+    # The policy ignores its key (the registry's scripted bots; a greedy network): two games
+    # of a deterministic pair with the same seats are the same game.
+    deterministic: bool = False
 
     def __post_init__(self):
         if self.kind not in ("list", "rows"):
@@ -147,7 +150,8 @@ def build_jax_agent(spec, sampling: str = "deterministic") -> JaxAgent:
         policy = entry if callable(entry) and not hasattr(entry, "policy") else entry.policy
         program, data = _shared_program(policy)
         return JaxAgent(name=spec.name, kind="list", policy=policy, init_state=_init_fn(entry),
-                        program=program, data=data)
+                        program=program, data=data,
+                        deterministic=bool(getattr(entry, "deterministic", False)))
     if spec.type == "checkpoint":
         return _load_checkpoint(spec, deterministic=(sampling == "deterministic"))
     raise AgentError(f"agent {spec.name!r}: a {spec.type} agent is not a JAX agent")

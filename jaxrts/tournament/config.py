@@ -80,6 +80,9 @@ class TournamentConfig:
     # "map": all of a map's games in one vmapped batch; "matchup": one batch per matchup and
     # seat order (fewer wasted steps per game, more batches).
     batch: str = "map"
+    # Play one game per seat order of a pair of deterministic agents and record it for each of
+    # the matchup's games with those seats (they are the same game).
+    dedupe_deterministic: bool = True
     alpha: float = metrics.DEFAULT_ALPHA
     m: int = metrics.DEFAULT_M
     alpha_sweep: tuple[float, ...] = metrics.DEFAULT_ALPHA_SWEEP
@@ -258,10 +261,11 @@ def config_from_dict(raw: dict, base_dir: str | Path = ".", *,
     if b not in ("map", "matchup"):
         _fail("batch", f"{b!r} is not one of map, matchup")
     kw["batch"] = b
-    st = raw.get("save_traces", False)
-    if not isinstance(st, bool):
-        _fail("save_traces", f"true or false, got {st!r}")
-    kw["save_traces"] = st
+    for field, default in (("save_traces", False), ("dedupe_deterministic", True)):
+        v = raw.get(field, default)
+        if not isinstance(v, bool):
+            _fail(field, f"true or false, got {v!r}")
+        kw[field] = v
     for field in ("output_dir", "name"):
         v = raw.get(field, "runs/tournament" if field == "output_dir" else "tournament")
         if not isinstance(v, str) or not v:

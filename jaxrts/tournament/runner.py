@@ -3,16 +3,19 @@ matchup vmapped in JAX; results appended to a CSV as games finish, resumable wit
 
 Schedule. For each map and each unordered pair `(a, b)` (config order, `a` first), the matchup's
 `games_per_matchup` games alternate seats: even game indices put `a` on player 0, odd ones `b`, so
-every ordered pair is played equally often. The even games are one vmapped batch, the odd games
-another; both run the same compiled program.
+every ordered pair is played equally often.
 
-One program per map and per pair of action kinds. The game loop is compiled once per map (and
-per `(kind_p0, kind_p1)`, "list" for bots, "rows" for networks) with every agent of the kind as a
-`lax.switch` branch; the matchup's agent indices are unbatched runtime arguments, so the switch
-really selects one policy per seat (no select over all bots) and a new matchup costs no compile.
-The loop runs in chunks of `chunk_steps` cycles (a `lax.while_loop` that also stops once every game
-of the batch has ended); between chunks the host appends the newly finished games to the CSV and
-advances the progress bar.
+Batches. The game loop is compiled once per map and per pair of action kinds ("list" for bots,
+"rows" for networks); each seat's agents are `lax.switch` branches. A batch holds games whose
+seats run the same branch (with `batch: "map"`, every such game of the map, all matchups
+together; with `batch: "matchup"`, one matchup's games of one seat order), so the branch is an
+unbatched runtime argument and the switch really runs one policy per seat; agents sharing a
+program (the scripted bots) are told apart per game by their data. A new matchup costs no
+compile. The loop runs in chunks of `chunk_steps` cycles (a `lax.while_loop` that also stops once
+every game of the batch has ended); between chunks the host appends the newly finished games to
+the CSV and advances the progress bar. With `dedupe_deterministic` (default), a pair of
+deterministic agents (policies that ignore their key) plays one game per seat order, recorded
+for each of its games with those seats: they would be the same game.
 
 Reproducibility. A game's random key is derived from the config seed and the game's identity (map
 name, the two agents' names in seat order, game index), never from its batch or position, so a
@@ -519,6 +522,21 @@ class Tournament:
         kinds = {}
         for name, ag in self.jax_agents.items():
             kinds.setdefault(ag.kind, []).append(name)
+        # Deterministic pairs: one game per seat order, its result copied to the other games.
+        copies: dict[tuple, list] = {}
+        if cfg.dedupe_deterministic:
+            reps: dict[tuple, tuple] = {}
+            kept = []
+            for g in games:
+                if self.jax_agents[g[4]].deterministic and self.jax_agents[g[5]].deterministic:
+                    k = (g[1], g[2], g[4], g[5])
+                    if k in reps:
+                        copies[reps[k]].append(g)
+                        continue
+                    reps[k] = g
+                    copies[g] = []
+                kept.append(g)
+            games = kept
         programs = {}
         # "matchup": one batch per matchup and seat order; "map": one batch per pair of policy
         # branches (kinds and programs) holding every such game of the map. Either way a
@@ -546,18 +564,19 @@ class Tournament:
             def finished(idx, winner, cycles, terminated, traces, batch=batch):
                 recs = []
                 for j, i in enumerate(idx):
-                    _, a, b, gi, p0, p1 = batch[i]
-                    recs.append(make_record(stem, a, b, gi, p0, p1, winner[j], cycles[j],
-                                            terminated[j], "jax"))
-                    if traces is not None:
-                        trace_dir.mkdir(parents=True, exist_ok=True)
-                        n = int(cycles[j])
-                        np.savez_compressed(trace_dir / f"{a}_vs_{b}_g{gi}.npz", agent_p0=p0,
-                                            agent_p1=p1, winner=int(winner[j]),
-                                            **{k: v[:n, i] for k, v in traces.items()})
+                    for _, a, b, gi, p0, p1 in [batch[i]] + copies.get(batch[i], []):
+                        recs.append(make_record(stem, a, b, gi, p0, p1, winner[j], cycles[j],
+                                                terminated[j], "jax"))
+                        if traces is not None:
+                            trace_dir.mkdir(parents=True, exist_ok=True)
+                            n = int(cycles[j])
+                            np.savez_compressed(trace_dir / f"{a}_vs_{b}_g{gi}.npz",
+                                                agent_p0=p0, agent_p1=p1, winner=int(winner[j]),
+                                                **{k: v[:n, i] for k, v in traces.items()})
                 sink.write(recs)
                 if bar:
                     bar.update(len(recs), f"{stem} ({len(batch)} games in the batch)")
+
 
             prog.play(key_data, idx0, idx1, finished)
 

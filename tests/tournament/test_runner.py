@@ -190,3 +190,23 @@ def test_report_of_an_incomplete_tournament_says_why(tmp_path):
     rep = json.loads((tmp_path / "report.json").read_text())
     assert "every pair of agents needs at least one game" in rep["overall"]["incomplete"]
     assert "plots_skipped" in files
+
+
+def test_deterministic_pairs_play_one_game_per_seat_order(tmp_path):
+    import dataclasses
+
+    agents = {k: dataclasses.replace(v, deterministic=True) for k, v in _agents().items()
+              if k != "rows"}
+    cfg = _config(tmp_path, agents=["biased", "uniform"], games_per_matchup=4,
+                  save_traces=False)
+    stream = io.StringIO()
+    recs = Tournament(cfg, jax_agents=agents).run(stream=stream)
+    log = stream.getvalue()
+    # Two batches (one per seat order, each its own pair of branches) of one game each, each
+    # recorded twice.
+    assert len(recs) == 4 and "2/4 games" in log and "4/4 games" in log
+    assert "(1 games in the batch)" in log and "(2 games" not in log
+    by_seat = {}
+    for r in recs:
+        by_seat.setdefault(r.agent_p0, set()).add((r.winner, r.cycles, r.terminated))
+    assert all(len(v) == 1 for v in by_seat.values())
