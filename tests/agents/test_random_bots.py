@@ -466,24 +466,203 @@ def test_batched_equals_unbatched(bot):
                                               np.asarray(getattr(single, f)), err_msg=f)
 
 
-@pytest.mark.parametrize("bot", BOTS)
-def test_whole_games_issue_no_invalid_action(bot):
-    """16 games of the bot against itself on basesWorkers8x8A for 200 cycles, vmapped with the
-    engine: no entry is ever invalid (the enumeration is the engine's legality), and a game of
-    RandomBiasedAI moves units and harvests (not only NONEs)."""
+def test_whole_games_issue_no_invalid_action():
+    """Nine games on basesWorkers8x8A for 200 cycles, one per ordered pair of the three bots,
+    vmapped with the engine (one compile: every game computes all three lists per seat and
+    keeps its pair's): no entry is ever invalid (the enumeration is the engine's legality), and
+    every bot acts (not only NONEs)."""
     params = params8()
-    pol = JAX_BOT[bot]
+    pols = [JAX_BOT[b] for b in BOTS]
 
-    def play(key):
+    def choose(which, key, st, player):
+        lists = [pol(k, params, st, (), player)[0]
+                 for pol, k in zip(pols, jax.random.split(key, len(pols)))]
+        return jax.tree.map(lambda *a: jnp.stack(a)[which], *lists)
+
+    def play(pair, key):
         def step(st, k):
             k0, k1 = jax.random.split(k)
-            a0, _ = pol(k0, params, st, (), 0)
-            a1, _ = pol(k1, params, st, (), 1)
+            a0 = choose(pair[0], k0, st, 0)
+            a1 = choose(pair[1], k1, st, 1)
             st2, info = game.step_and_reset(params, st, a0, a1)
             acted = jnp.sum((a0.unit >= 0) & (a0.action_type != NONE))
             return st2, (jnp.any(info.invalid), acted)
         return jax.lax.scan(step, game.init(params), jax.random.split(key, 200))[1]
 
-    invalid, acted = jax.jit(vmap_games(play))(jax.random.split(jax.random.key(1), 16))
+    pairs = jnp.array([(i, j) for i in range(3) for j in range(3)], jnp.int32)
+    invalid, acted = jax.jit(vmap_games(play))(pairs, jax.random.split(jax.random.key(1), 9))
     assert not np.any(np.asarray(invalid))
-    assert int(np.sum(acted)) > 0
+    acted = np.asarray(acted).sum(axis=1)
+    for i, bot in enumerate(BOTS):
+        assert acted[3 * i: 3 * i + 3].min() > 0, (bot, acted)
+
+
+# ------------------------------------------------------------------------------------------------
+# 4. RandomBiasedAI's win rate against each deterministic bot equals Java's (two-proportion test).
+
+MAP16 = "maps/16x16/basesWorkers16x16A.xml"
+WIN_ALPHA = 0.01
+
+
+@functools.lru_cache(maxsize=None)
+def _jax_games(num_envs: int, cap: int):
+    """A jitted `(params, spec, seat, key) -> winners` of `num_envs` games of RandomBiasedAI
+    against deterministic bots, each game with its own bot (`spec`, batched) and RandomBiasedAI's
+    own seat (`seat`, 0 or 1): both bots choose on the same state, player 0's list is issued,
+    then player 1's, then one cycle (the loop of `runner.play_games` and of Java's
+    `tests.Experimenter`), to game over or `cap`. Bots and seats are traced, so one compile
+    serves every pairing of a map."""
+    from jaxrts.agents.abstraction import init_bot_state
+    from jaxrts.agents.rush import scripted_policy
+
+    def one_cycle(params, spec, seat, state, bs, key):
+        kr, ks = jax.random.split(key)
+        a_r, _ = rb.random_biased_ai(kr, params, state, (), seat)
+        a_s, bs = scripted_policy(spec, ks, params, state, bs, 1 - seat)
+        pick = lambda x, y: jnp.where(seat == 0, x, y)  # noqa: E731
+        a0 = jax.tree.map(pick, a_r, a_s)
+        a1 = jax.tree.map(pick, a_s, a_r)
+        new, info = game.step(params, state, a0, a1)
+        return new, bs, info.terminated | (new.time >= cap), info.winner
+
+    def run(params, spec, seat, key):
+        step_all = vmap_games(one_cycle, in_axes=(None, 0, 0, 0, 0, 0))
+        state = jax.vmap(lambda _: game.init(params))(jnp.arange(num_envs))
+        bs = jax.vmap(lambda _: init_bot_state(params))(jnp.arange(num_envs))
+        done = jnp.zeros((num_envs,), bool)
+        winner = jnp.full((num_envs,), -1, jnp.int8)
+
+        def body(c):
+            t, key, state, bs, done, winner = c
+            key, sub = jax.random.split(key)
+            new, nbs, stop, win = step_all(params, spec, seat, state, bs,
+                                           jax.random.split(sub, num_envs))
+            keep = lambda a, b: jnp.where(  # noqa: E731
+                done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b)
+            state, bs = jax.tree.map(keep, state, new), jax.tree.map(keep, bs, nbs)
+            winner = jnp.where(done, winner, win)
+            return t + 1, key, state, bs, done | stop, winner
+
+        c = jax.lax.while_loop(lambda c: (c[0] < cap) & ~jnp.all(c[4]), body,
+                               (jnp.int32(0), key, state, bs, done, winner))
+        return c[5]
+
+    return jax.jit(run)
+
+
+def jax_wins(map_path, bots, games_per_side, batch_bots, cap=None, seed=0):
+    """RandomBiasedAI's `{bot: (wins, draws)}` in `2 * games_per_side` JAX games against each
+    of `bots`, half on each seat, to game over or `cap` cycles (default the map's Table 6.1
+    cap). `batch_bots`: all bots' games in one batch (one call; it runs to its longest game),
+    else one call per bot (its games stop as soon as they end)."""
+    from jaxrts.agents import registry
+
+    params = load_map(map_path)
+    cap = int(params.max_cycles) if cap is None else cap
+    groups = [list(bots)] if batch_bots else [[b] for b in bots]
+    out = {}
+    for group in groups:
+        per_bot = 2 * games_per_side
+        spec = jax.tree.map(lambda *a: jnp.repeat(jnp.stack(a), per_bot, axis=0),
+                            *[registry.get_bot(b).spec for b in group])
+        seat = jnp.tile(jnp.repeat(jnp.arange(2, dtype=jnp.int32), games_per_side), len(group))
+        key = jax.random.fold_in(jax.random.key(seed), bots.index(group[0]))
+        run = _jax_games(per_bot * len(group), cap)
+        winner = np.asarray(run(params, spec, seat, key)).reshape(len(group), per_bot)
+        seats = np.asarray(seat).reshape(len(group), per_bot)
+        for b, w, st in zip(group, winner, seats):
+            out[b] = (int(np.sum(w == st)), int(np.sum(w < 0)))
+    return out
+
+
+def java_game(bot0, bot1, map_path, cap, seed):
+    """One Java game in `tests.Experimenter`'s loop (both choose, issue p0, issue p1, cycle) to
+    game over or the cap; the static generators reseeded first, so it repeats. Returns the
+    winner (-1: draw or cap)."""
+    from jaxrts.validation import oracle
+
+    J = oracle.java_classes()
+    oracle.seed_java_random(seed)
+    J.Unit.next_ID = 0
+    utt = J.UnitTypeTable()
+    gs = J.GameState(J.PhysicalGameState.load(str(oracle.resolve_java_map(map_path)), utt), utt)
+    b0, b1 = oracle.make_bot(bot0, utt), oracle.make_bot(bot1, utt)
+    while not gs.gameover() and gs.getTime() < cap:
+        pa0 = b0.getAction(0, gs)
+        pa1 = b1.getAction(1, gs)
+        gs.issueSafe(pa0)
+        gs.issueSafe(pa1)
+        gs.cycle()
+    return int(gs.winner())
+
+
+def java_wins(map_path, bot, games_per_side, cap=None, seed=0):
+    from jaxrts.agents import registry
+
+    cap = int(load_map(map_path).max_cycles) if cap is None else cap
+    java_name = registry.get_bot(bot).java_class.rsplit(".", 1)[-1]
+    wins = draws = 0
+    for seat in (0, 1):
+        for g in range(games_per_side):
+            pair = ("RandomBiasedAI", java_name) if seat == 0 else (java_name, "RandomBiasedAI")
+            w = java_game(*pair, map_path, cap, seed + 1000 * seat + g)
+            wins += int(w == seat)
+            draws += int(w < 0)
+    return wins, draws
+
+
+def two_proportion_pvalue(k1, n1, k2, n2) -> float:
+    """Two-sided pooled two-proportion z-test; 1 when both samples are all-or-nothing alike."""
+    from scipy.stats import norm
+
+    p = (k1 + k2) / (n1 + n2)
+    if p in (0.0, 1.0):
+        return 1.0
+    z = (k1 / n1 - k2 / n2) / np.sqrt(p * (1 - p) * (1 / n1 + 1 / n2))
+    return float(2 * norm.sf(abs(z)))
+
+
+def check_win_rates(map_path, bots, games_per_side, batch_bots, cap=None):
+    """Both engines' RandomBiasedAI win counts against each bot, same games per side and cap
+    (a game still running at the cap is a draw in both), compared at `WIN_ALPHA`."""
+    report = {}
+    jax_res = jax_wins(map_path, list(bots), games_per_side, batch_bots, cap)
+    for bot in bots:
+        jw, jd = jax_res[bot]
+        vw, vd = java_wins(map_path, bot, games_per_side, cap)
+        n = 2 * games_per_side
+        report[bot] = dict(jax=f"{jw}/{n} (draws {jd})", java=f"{vw}/{n} (draws {vd})",
+                           p=round(two_proportion_pvalue(jw, n, vw, n), 4))
+    print(f"\nRandomBiasedAI win rates on {map_path}: {report}")
+    bad = {b: r for b, r in report.items() if r["p"] < WIN_ALPHA}
+    assert not bad, f"{map_path}: win rates differ from Java's: {bad} (all: {report})"
+    return report
+
+
+def test_two_proportion_test():
+    assert two_proportion_pvalue(0, 100, 0, 100) == 1.0
+    assert two_proportion_pvalue(50, 100, 50, 100) == pytest.approx(1.0)
+    assert two_proportion_pvalue(30, 100, 60, 100) < 1e-4
+    assert 0.05 < two_proportion_pvalue(40, 100, 50, 100) < 0.2
+
+
+# CI: basesWorkers8x8A, two rush opponents (RandomBiasedAI never beats WorkerRush and sometimes
+# beats RangedRush), 5 games per side, each seat's games in one batch, capped at 1500 cycles
+# (the Java games of this pairing end within ~900; the defense bots can stall to the 3000 cap,
+# which is too long for CI and left to the slow test).
+CI_OPPONENTS = ("WorkerRush", "RangedRush")
+
+
+@pytest.mark.java
+def test_win_rates_match_java_ci(java):
+    check_win_rates(MAP8, CI_OPPONENTS, games_per_side=5, batch_bots=True, cap=1500)
+
+
+@pytest.mark.slow
+@pytest.mark.java
+@pytest.mark.parametrize("map_path", [MAP8, MAP16], ids=["basesWorkers8x8A", "basesWorkers16x16A"])
+def test_win_rates_match_java(java, map_path):
+    """The issue's check: 100 games per deterministic bot (50 per side) on each map."""
+    from jaxrts.agents import registry
+
+    check_win_rates(map_path, list(registry.DETERMINISTIC), games_per_side=50, batch_bots=False)
