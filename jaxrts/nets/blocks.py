@@ -126,8 +126,10 @@ class ChannelGate(nn.Module):
     """Squeeze-and-excitation channel gate (SE, or CBAM's channel attention with `use_max`).
 
     SE (U-Net, U-Net-Entity): sigmoid(fc2(act(fc1(avgpool)))). CBAM: the same shared MLP on the
-    average- and the max-pooled vectors, summed before the sigmoid, with a ReLU inside (the
-    thesis's code hard-wires ReLU there). Reduction ratio 16, bias-free, as in the thesis."""
+    average- and the max-pooled vectors, summed before the sigmoid. Reduction ratio 16,
+    bias-free, as in the thesis. The hidden activation follows the GELU switch in both (the
+    thesis's code hard-wires ReLU in the CBAM MLP; the issue asks the switch to cover every
+    encoder/decoder activation, and this is one)."""
 
     channels: int
     reduction: int = 16
@@ -139,12 +141,11 @@ class ChannelGate(nn.Module):
         hidden = max(self.channels // self.reduction, 1)
         fc1 = nn.Dense(hidden, use_bias=False, name="fc1")
         fc2 = nn.Dense(self.channels, use_bias=False, name="fc2")
+        a = activation(self.gelu)
         avg = jnp.mean(x, axis=(-3, -2))
+        z = fc2(a(fc1(avg)))
         if self.use_max:
-            mx = jnp.max(x, axis=(-3, -2))
-            z = fc2(nn.relu(fc1(avg))) + fc2(nn.relu(fc1(mx)))
-        else:
-            z = fc2(activation(self.gelu)(fc1(avg)))
+            z = z + fc2(a(fc1(jnp.max(x, axis=(-3, -2)))))
         return x * jax.nn.sigmoid(z)[..., None, None, :]
 
 

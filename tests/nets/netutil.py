@@ -1,0 +1,73 @@
+"""Shared helpers of the network tests: cheap parameters and game-like observations.
+
+Compiling is most of these tests' time on a 2-core CI runner, so they (1) compile with XLA's
+backend optimisation level 0 (the same program, optimised less: fine for correctness tests,
+never for benchmarks), and (2) fill parameters from `jax.eval_shape` with fan-in-scaled normal
+draws in one small jitted program instead of running the orthogonal initialiser (whose QR
+decompositions take longer to compile than the network); `test_shapes` checks the real
+initialiser once."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+FAST = {"xla_backend_optimization_level": 0}
+
+
+def fast_jit(f, **kw):
+    return jax.jit(f, compiler_options=FAST, **kw)
+
+
+def random_params(net, obs_shape, seed=0):
+    shapes = jax.eval_shape(net.init, jax.random.PRNGKey(0), jnp.zeros(obs_shape, jnp.float32))
+    leaves, tree = jax.tree_util.tree_flatten_with_path(shapes)
+
+    def fill(key):
+        out = []
+        for (path, leaf), k in zip(leaves, jax.random.split(key, len(leaves))):
+            name = str(path[-1])
+            if "scale" in name:
+                out.append(jnp.ones(leaf.shape, leaf.dtype))
+            elif "bias" in name or leaf.ndim < 2:
+                out.append(0.01 * jax.random.normal(k, leaf.shape, leaf.dtype))
+            else:
+                fan_in = math.prod(leaf.shape[:-1])
+                out.append(jax.random.normal(k, leaf.shape, leaf.dtype) / math.sqrt(fan_in))
+        return jax.tree_util.tree_unflatten(tree, out)
+
+    return fast_jit(fill)(jax.random.PRNGKey(seed))
+
+
+def game_obs(rng: np.random.Generator, batch, h, w, c=27, map_hw=None, unit_prob=0.15):
+    """Standard-encoding-like planes: a random unit type per cell (mostly empty), one-hot hp,
+    resources, owner and action planes; cells outside `map_hw` (a padded map) are zero."""
+    obs = np.zeros((batch, h, w, c), np.uint8)
+    mh, mw = map_hw or (h, w)
+    for b in range(batch):
+        for y in range(mh):
+            for x in range(mw):
+                t = rng.integers(1, 8) if rng.random() < unit_prob else 0
+                obs[b, y, x, 13 + t] = 1
+                if t:
+                    obs[b, y, x, rng.integers(1, 5)] = 1
+                    obs[b, y, x, 5 + rng.integers(0, 5)] = 1
+                    obs[b, y, x, 10 + (0 if t == 1 else rng.integers(1, 3))] = 1
+                    obs[b, y, x, 21 + rng.integers(0, 6)] = 1
+                else:
+                    obs[b, y, x, [0, 5, 10, 21]] = 1
+    return obs
+
+
+def masks_for(obs, rng: np.random.Generator):
+    """A random action mask with every component non-empty, and the source mask = own units
+    (owner plane 11) of the real map cells."""
+    b, h, w, _ = obs.shape
+    m = rng.random((b, h * w, 78)) < 0.5
+    for off in (0, 6, 10, 14, 18, 22, 29):
+        m[..., off] = True
+    source = obs[..., 11].reshape(b, h * w).astype(bool)
+    return m, source

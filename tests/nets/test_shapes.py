@@ -1,0 +1,154 @@
+"""Every architecture runs jitted and vmapped on the map sizes the thesis uses, and gradients
+reach every parameter.
+
+Per architecture (default CI set, sized to the 5-minute budget): the gradient of a loss over
+the vmapped, jitted `act` on 8x8 with every head on (triple values, all four auxiliary heads),
+then a jitted, vmapped rollout `act` on the odd 9x8 map; UECD also on 15x14, 16x16, 24x24 and
+a padded 32x32 batch (a 16x16 map padded with zero cells beside a full 32x32 map). GridNet
+runs on 16x16 only (its critic is fixed to 16x16). The full matrix (every architecture on all
+six sizes) and the autoregressive / HL-Gauss / SPP variant of UECD are marked slow.
+
+Each rollout samples under a random mask, vmapped over a leading axis of two batches of two,
+and checks shapes, finiteness and that every sampled component is valid. Parameters are
+shared by all map sizes (no weight depends on H or W).
+
+The gradient check mixes every output with random weights (a plain sum could cancel: a
+softmax sums to a constant) and runs with GELU, so that a leaf can only get an all-zero
+gradient by being disconnected, not by a dead ReLU of the random test weights (the SE gate of
+a 48-channel block has 3 hidden units)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxrts.nets import AUX_HEADS, heads, make_network, param_count
+from tests.nets.netutil import FAST, fast_jit, game_obs, masks_for, random_params
+
+ALL_SIZES = [((8, 8), None), ((9, 8), None), ((15, 14), None), ((16, 16), None),
+             ((24, 24), None), ((32, 32), (16, 16))]
+ARCHS = ["impala", "unet", "impala_entity", "unet_entity", "unet_entity_cbam", "uecd"]
+FULL = dict(value_heads=("shaped", "sparse", "cost"), aux=AUX_HEADS)
+
+
+def batch(rng, hw, map_hw):
+    h, w = hw
+    obs = np.stack([np.concatenate([game_obs(rng, 1, h, w), game_obs(rng, 1, h, w, map_hw=map_hw)])
+                    for _ in range(2)])
+    mask, source = zip(*[masks_for(o, rng) for o in obs])
+    keys = jax.random.split(jax.random.PRNGKey(h * 100 + w), 2)
+    return jnp.asarray(obs), jnp.asarray(np.stack(mask)), jnp.asarray(np.stack(source)), keys
+
+
+def vmapped_act(net):
+    return jax.vmap(lambda p, o, m, s, k: net.apply(p, o, m, s, k, method=net.act),
+                    in_axes=(None, 0, 0, 0, 0))
+
+
+def rollout_case(net, params, hw, map_hw, rng):
+    h, w = hw
+    obs, mask, source, keys = batch(rng, hw, map_hw)
+    out = fast_jit(vmapped_act(net))(params, obs, mask, source, keys)
+    assert out.actions.shape == (2, 2, h * w, 7)
+    assert out.log_prob.shape == out.entropy.shape == (2, 2)
+    assert np.isfinite(out.log_prob).all() and np.isfinite(out.entropy).all()
+    assert set(out.values) == set(net.value_heads)
+    for v in out.values.values():
+        assert v.shape == (2, 2) and np.isfinite(v).all()
+    for name, a in out.aux.items():
+        assert np.isfinite(a).all()
+        if name in ("ownership", "opponent"):
+            assert a.shape[2:4] == (h, w)
+    a, m = np.asarray(out.actions), np.asarray(mask)
+    for k, off in enumerate(heads.OFFSETS[:-1]):
+        assert np.take_along_axis(m, off + a[..., k:k + 1], -1).all()
+    return out
+
+
+def dead_leaves(net, params, hw, seed=0):
+    obs, mask, source, keys = batch(np.random.default_rng(seed), hw, None)
+    act = vmapped_act(net)
+
+    def loss(p):
+        out = act(p, obs, mask, source, keys)
+        terms = [out.log_prob, out.entropy, *out.values.values(), *out.value_logits.values(),
+                 *out.aux.values()]
+        total = 0.0
+        for i, t in enumerate(terms):
+            total = total + jnp.sum(jax.random.normal(jax.random.PRNGKey(100 + i), t.shape) * t)
+        return total / len(terms)
+
+    grads = fast_jit(jax.grad(loss))(params)
+    flat = jax.tree_util.tree_flatten_with_path(grads)[0]
+    assert len(flat) > 10
+    return [jax.tree_util.keystr(path) for path, g in flat if not np.any(np.asarray(g))]
+
+
+@pytest.mark.parametrize("arch", ARCHS)
+def test_gradients_and_map_sizes(arch):
+    net = make_network(arch, **FULL)
+    params = random_params(net, (1, 8, 8, 27))
+    assert dead_leaves(make_network(arch, gelu=True, **FULL), params, (8, 8)) == []
+    rng = np.random.default_rng(0)
+    sizes = ALL_SIZES[1:] if arch == "uecd" else [((9, 8), None)]
+    for hw, map_hw in sizes:
+        rollout_case(net, params, hw, map_hw, rng)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("arch", ARCHS)
+def test_every_map_size(arch):
+    net = make_network(arch)
+    params = random_params(net, (1, 8, 8, 27))
+    rng = np.random.default_rng(0)
+    for hw, map_hw in ALL_SIZES:
+        rollout_case(net, params, hw, map_hw, rng)
+
+
+def test_gridnet_on_16x16_and_a_clear_error_elsewhere():
+    net = make_network("gridnet", **FULL)
+    params = random_params(net, (1, 16, 16, 27))
+    assert dead_leaves(make_network("gridnet", gelu=True, **FULL), params, (16, 16)) == []
+    rollout_case(net, params, (16, 16), None, np.random.default_rng(1))
+    with pytest.raises(ValueError, match="16x16"):
+        net.apply(params, jnp.zeros((1, 8, 8, 27)))
+
+
+@pytest.mark.parametrize("arch", ["impala", pytest.param("uecd", marks=pytest.mark.slow)])
+def test_autoregressive_hl_gauss_spp_variant(arch):
+    """The other head options: the autoregressive actor (IMPALA: features from a parallel
+    stride-2 transposed conv, as in the thesis's code; UECD: the decoder output), HL-Gauss
+    critics with SPP pooling. Gradients reach the autoregressive head and the 255-bin critic;
+    rollouts sample valid actions on an odd map."""
+    net = make_network(arch, autoregressive=True, hl_gauss=True, spp=True)
+    params = random_params(net, (1, 8, 8, 27))
+    assert "ar_head" in params["params"] and "actor_out" not in params["params"]
+    assert dead_leaves(make_network(arch, autoregressive=True, hl_gauss=True, spp=True,
+                                    gelu=True), params, (8, 8), seed=1) == []
+    out = rollout_case(net, params, (9, 8), None, np.random.default_rng(2))
+    assert out.value_logits["shaped"].shape == (2, 2, 255)
+
+
+def test_uint8_and_float_inputs_agree():
+    net = make_network("impala_entity")
+    params = random_params(net, (1, 8, 8, 27))
+    obs = game_obs(np.random.default_rng(2), 2, 8, 8)
+    f = fast_jit(lambda p, o: net.apply(p, o))
+    a, b = f(params, jnp.asarray(obs)), f(params, jnp.asarray(obs, jnp.float32))
+    np.testing.assert_allclose(a.logits, b.logits, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(a.values["shaped"], b.values["shaped"], rtol=1e-6, atol=1e-6)
+    with pytest.raises(ValueError, match=r"\(B, H, W, C\)"):
+        net.apply(params, jnp.zeros((8, 8, 27)))
+
+
+def test_real_initialiser_is_orthogonal():
+    net = make_network("impala")
+    params = jax.jit(net.init, compiler_options=FAST)(jax.random.PRNGKey(0),
+                                                       jnp.zeros((1, 8, 8, 27)))
+    p = params["params"]
+    k = np.asarray(p["critic_shaped"]["hidden"]["kernel"])  # (128, 256), gain sqrt 2
+    np.testing.assert_allclose(k @ k.T, 2.0 * np.eye(128), atol=1e-4)
+    out = np.asarray(p["critic_shaped"]["out"]["kernel"])  # (256, 1), gain 1
+    np.testing.assert_allclose(out.T @ out, [[1.0]], atol=1e-5)
+    assert not np.any(np.asarray(p["critic_shaped"]["out"]["bias"]))
+    assert param_count(params) == 1_023_279
