@@ -425,6 +425,30 @@ def test_lists_are_legal_and_consistent(bot, name):
         assert cost <= int(state.player_resources[0])
 
 
+def test_padded_map_same_enumeration():
+    """On a map padded to a larger grid (10x10 around the true 8x8), every unit has the same
+    legal list and the same reserved positions: padding cells are never targets."""
+    from jaxrts.validation import oracle
+
+    small = params8()
+    padded = load_map(MAP8, pad_to=(10, 10))
+    canon = {"time": 0, "resources": [5, 3], "units": STATES["economy"]["units"],
+             "assignment_order": [i for i, u in enumerate(STATES["economy"]["units"])
+                                  if u["action"] is not None]}
+    a = jax.device_get(la.legal_actions(small, oracle.canonical_to_jax_state(canon, small)))
+    b = jax.device_get(la.legal_actions(padded, oracle.canonical_to_jax_state(canon, padded)))
+    for i in range(len(canon["units"])):
+        assert la.java_list(a, i) == la.java_list(b, i)
+        np.testing.assert_array_equal(np.where(a.valid[i], a.position[i], -9),
+                                      np.where(b.valid[i], b.position[i], -9))
+    # Units on the true board's right/bottom edge see no move into the padding.
+    units = [dict(u) for u in canon["units"]] + [_unit("Worker", 0, 7, 7)]
+    state = oracle.canonical_to_jax_state(dict(canon, units=units), padded)
+    c = jax.device_get(la.legal_actions(padded, state))
+    moves = [e for e in la.java_list(c, len(units) - 1) if e[0] == MOVE]
+    assert moves == [(MOVE, 0, -1, -1, -1), (MOVE, 3, -1, -1, -1)]
+
+
 def test_empty_list_without_free_units():
     """`canExecuteAnyAction` false: nothing is returned."""
     params, state = make_state("combat")
