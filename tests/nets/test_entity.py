@@ -49,6 +49,16 @@ def test_unit_cells_come_from_the_unit_type_planes():
         entity.unit_cells(jnp.zeros((1, 2, 2, 10)), layout.STANDARD_UNIT_CHANNELS)
 
 
+def test_unit_planes_are_the_env_layouts_player_unit_types():
+    from jaxrts.env import observation as obs
+
+    std = [obs.STANDARD_GYM_CHANNELS[c] for c in layout.STANDARD_UNIT_CHANNELS]
+    ext = [obs.EXTENDED_CHANNELS[c] for c in layout.EXTENDED_UNIT_CHANNELS]
+    want = ["type_base", "type_barracks", "type_worker", "type_light", "type_heavy",
+            "type_ranged"]
+    assert std == want and ext == want
+
+
 def test_layout_guess_from_channel_count():
     assert layout.default_unit_channels(27) == layout.STANDARD_UNIT_CHANNELS
     assert layout.default_unit_channels(29) == layout.STANDARD_UNIT_CHANNELS
