@@ -29,6 +29,40 @@ def astar(params: GameParams, blocked, sx, sy, tx, ty, rng, active=True):
                        blocked, sx, sy, tx, ty, rng, active)
 
 
+def reachable(width, height, padded_shape, blocked, sx, sy, goal, active=True):
+    """Can the start reach any `goal` cell through unblocked cells (the start itself counts)?
+
+    A flood fill by 4-neighbour dilation, stopped as soon as a goal cell is reached or the
+    region stops growing; A* answers "no path" only after expanding the whole reachable region
+    (often most of the board: a unit ordered next to a walled-in target), while the fill needs
+    only as many (vectorised) steps as that region is deep. Inactive lanes take no steps."""
+    hp, wp = padded_shape
+    ys, xs = jnp.arange(hp)[:, None], jnp.arange(wp)[None, :]
+    open_ = ~blocked.reshape(hp, wp) & (xs < width) & (ys < height)
+    goal = goal.reshape(hp, wp)
+    region = (xs == sx) & (ys == sy)
+
+    def grow(r):
+        up = jnp.pad(r[1:], ((0, 1), (0, 0)))
+        down = jnp.pad(r[:-1], ((1, 0), (0, 0)))
+        left = jnp.pad(r[:, 1:], ((0, 0), (0, 1)))
+        right = jnp.pad(r[:, :-1], ((0, 0), (1, 0)))
+        return r | ((up | down | left | right) & open_)
+
+    def cond(c):
+        r, hit, changed = c
+        return changed & ~hit
+
+    def body(c):
+        r, _, _ = c
+        r2 = grow(r)
+        return r2, jnp.any(r2 & goal), jnp.any(r2 != r)
+
+    init = (region, jnp.any(region & goal), jnp.asarray(active, bool))
+    _, hit, _ = jax.lax.while_loop(cond, body, init)
+    return hit
+
+
 def astar_board(width, height, padded_shape, blocked, sx, sy, tx, ty, rng, active=True):
     """Java `findPathToPositionInRange(start, target, range)` and `findDistToPositionInRange`.
 
@@ -44,6 +78,9 @@ def astar_board(width, height, padded_shape, blocked, sx, sy, tx, ty, rng, activ
     cx, cy = cells % wp, cells // wp
     sx, sy, tx, ty = (jnp.asarray(v, jnp.int32) for v in (sx, sy, tx, ty))
     rng = jnp.asarray(rng, jnp.int32)
+    in_range = (cx - tx) * (cx - tx) + (cy - ty) * (cy - ty) <= rng * rng
+    active = jnp.asarray(active, bool) & reachable(width, height, padded_shape, blocked, sx, sy,
+                                                    in_range, active)
     heur = jnp.abs(cx - tx) + jnp.abs(cy - ty)
     stride = size + 1  # > any insertion counter
     start = sy * wp + sx
