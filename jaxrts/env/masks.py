@@ -59,10 +59,42 @@ def _shift(grid, dy: int, dx: int, fill):
     return padded[p + dy:p + dy + h, p + dx:p + dx + w]
 
 
-def _components(params: GameParams, state: GameState, player):
-    """The per-cell ingredients of the mask (all `(cells, k)` bool) before the type bits are
-    derived: what `getUnitActions` lists for the unit on each cell, judged on the current board.
-    `free`/`afford` are the produce directions/types before they are crossed."""
+# The mask is built bit-packed: XLA:CPU writes a `(cells, 78)` array assembled from 78 separate
+# `(cells,)` planes (a 78-operand concatenate in the minor dimension) several times slower than
+# it computes them, while or-ing the planes into three uint32 words per cell is elementwise and
+# fuses into one loop; one broadcast shift then unpacks the words. Packed words (`packed=True`)
+# are also the compact form to store masks in (12 bytes per cell instead of 78).
+#
+# Packed layout, 3 uint32 per cell: word 0 bit k = mask entry k for k < 29 (types, the four
+# direction groups, produce types); word 1 bit j = attack offset j (j < 32); word 2 bit j =
+# attack offset 32 + j (j < 17).
+PACKED_WORDS = 3
+_W0_BITS = MASK_ATTACK  # 29
+# The raw components of one cell before the type bits are derived, in one uint32: bits 0-3 move
+# directions, 4-7 harvest, 8-11 return, 12-15 free produce directions, 16-22 affordable produce
+# types, 23 source.
+_RAW_MOVE, _RAW_HARVEST, _RAW_RETURN, _RAW_FREE, _RAW_AFFORD, _RAW_SOURCE = 0, 4, 8, 12, 16, 23
+_U = jnp.uint32
+
+
+def _bits(planes, first: int = 0):
+    """Or the bool planes (each `(...)`) into a uint32 word, plane i at bit `first + i`."""
+    word = jnp.zeros(jnp.shape(planes[0]), _U)
+    for i, plane in enumerate(planes):
+        word = word | (plane.astype(_U) << (first + i))
+    return word
+
+
+def _field(word, first: int, width: int):
+    return (word >> first) & ((1 << width) - 1)
+
+
+def _raw_components(params: GameParams, state: GameState, player):
+    """Per padded cell (`y*Wp + x`), what Java's `getUnitActions` lists for the unit standing
+    there, judged on the current board (pending reservations ignored, spec §4.4), packed:
+    `(raw (cells,) uint32, attack_lo, attack_hi (cells,) uint32, nb_cell (4, cells) int32)` with
+    `raw` in the `_RAW_*` layout and `nb_cell[d]` the neighbour cell in direction d (`cells` off
+    the board)."""
     hp_, wp = params.padded_height, params.padded_width
     cells = hp_ * wp
     utt = params.utt
@@ -80,108 +112,217 @@ def _components(params: GameParams, state: GameState, player):
     blocked = (params.terrain.reshape(-1) != 0) | ~on_board
     code = jnp.where(blocked, rules.BLOCKED,
                      jnp.where(has, 4 * ut + owner + 1, rules.EMPTY)).reshape(hp_, wp)
-    nb = jnp.stack([_shift(code, DIR_DY[d], DIR_DX[d], rules.BLOCKED).reshape(-1)
-                    for d in range(NUM_DIRS)], axis=-1)  # (cells, 4)
-    nb_type = jnp.maximum(nb, 0) // 4
-    nb_owner = jnp.maximum(nb, 0) % 4 - 1
-    unit_nb = nb >= 0
-    empty_nb = nb == rules.EMPTY
-
-    can_move = rules.by_type(utt.can_move, ut)[:, None]
-    can_harvest = rules.by_type(utt.can_harvest, ut)[:, None]
-    move = can_move & empty_nb
-    harvest = (can_harvest & (carried == 0)[:, None] & unit_nb
-               & rules.by_type(utt.is_resource, nb_type))
-    ret = (can_harvest & (carried > 0)[:, None] & unit_nb
-           & rules.by_type(utt.is_stockpile, nb_type) & (nb_owner == player))
+    can_move = rules.by_type(utt.can_move, ut)
+    can_harvest = rules.by_type(utt.can_harvest, ut)
+    move, harvest, ret, free, nb_cell = [], [], [], [], []
+    on2 = on_board.reshape(hp_, wp)
+    for d in range(NUM_DIRS):
+        nb = _shift(code, DIR_DY[d], DIR_DX[d], rules.BLOCKED).reshape(-1)
+        nb_type = jnp.maximum(nb, 0) // 4
+        nb_owner = jnp.maximum(nb, 0) % 4 - 1
+        empty = nb == rules.EMPTY
+        move.append(can_move & empty)
+        harvest.append(can_harvest & (carried == 0) & (nb >= 0)
+                       & rules.by_type(utt.is_resource, nb_type))
+        ret.append(can_harvest & (carried > 0) & (nb >= 0)
+                   & rules.by_type(utt.is_stockpile, nb_type) & (nb_owner == player))
+        free.append(empty)
+        nb_cell.append(jnp.where(_shift(on2, DIR_DY[d], DIR_DX[d], False).reshape(-1),
+                                 (yy + DIR_DY[d]) * wp + xx + DIR_DX[d], cells))
     resources = state.player_resources[jnp.clip(player, 0, 1)]
-    produces = utt.produces[jnp.clip(ut, 0, NUM_TYPES - 1)]  # (cells, 7)
-    afford = produces & (resources >= utt.cost)[None, :]
+    produces_bits = jnp.sum(utt.produces.astype(jnp.int32) << jnp.arange(NUM_TYPES), axis=-1)
+    affordable = _bits([resources >= utt.cost[k] for k in range(NUM_TYPES)])  # scalar
+    afford = rules.by_type(produces_bits, ut).astype(_U) & affordable
+    raw = (_bits(move, _RAW_MOVE) | _bits(harvest, _RAW_HARVEST) | _bits(ret, _RAW_RETURN)
+           | _bits(free, _RAW_FREE) | (afford << _RAW_AFFORD) | _bits([source], _RAW_SOURCE))
 
-    # Attack: an enemy (owner >= 0, not the player) at an offset within the unit's range; range 1
+    # Attack: an enemy (owner >= 0, not the player) at an offset within the unit's range. Range 1
     # lists the 4 orthogonal neighbours only, range > 1 the Euclidean disk (spec §4.4): both are
-    # the disk dx^2 + dy^2 <= r^2 (the centre holds the unit itself, never an enemy).
+    # the disk dx^2 + dy^2 <= r^2 (the centre is the unit itself). The window is 2*maxRange+1, so
+    # offsets outside the radius-3 disk are never legal and are skipped.
     code_owner = jnp.maximum(code, 0) % 4 - 1
     enemy = (code >= 0) & (code_owner >= 0) & (code_owner != player)
-    target = jnp.stack([_shift(enemy, dy, dx, False).reshape(-1)
-                        for dx, dy in zip(_OFF_DX, _OFF_DY)], axis=-1)  # (cells, 49)
-    r = rules.by_type(utt.attack_range, ut)[:, None]
-    odx = jnp.abs(jnp.array(_OFF_DX, jnp.int32))[None, :]
-    ody = jnp.abs(jnp.array(_OFF_DY, jnp.int32))[None, :]
-    in_range = (odx <= r) & (ody <= r) & (odx * odx + ody * ody <= r * r)
-    attack = rules.by_type(utt.can_attack, ut)[:, None] & target & in_range
-
-    nb_cell = jnp.stack([jnp.where(_shift(on_board.reshape(hp_, wp), DIR_DY[d], DIR_DX[d],
-                                          False).reshape(-1),
-                                   (yy + DIR_DY[d]) * wp + xx + DIR_DX[d], cells)
-                         for d in range(NUM_DIRS)], axis=-1)  # (cells, 4), `cells` off board
-    return dict(source=source, move=move, harvest=harvest, ret=ret, free=empty_nb,
-                afford=afford, attack=attack, nb_cell=nb_cell, resources=resources,
-                player=player)
-
-
-def _assemble(source, move, harvest, ret, free, afford, attack):
-    """The 78 bits from the components (leading dims `...`), as Java's getValidActionArray sets
-    them: a produce direction is listed when some type is affordable, a type when some direction
-    is free (every pair of an allowed direction and an allowed type is then legal)."""
-    any_ = lambda a: jnp.any(a, axis=-1, keepdims=True)  # noqa: E731
-    pdir = free & any_(afford)
-    ptype = afford & any_(free)
-    types = jnp.concatenate([jnp.ones_like(source[..., None]), any_(move), any_(harvest),
-                             any_(ret), any_(pdir), any_(attack)], axis=-1)
-    out = jnp.concatenate([types, move, harvest, ret, pdir, ptype, attack], axis=-1)
-    return out & source[..., None]
+    r = rules.by_type(utt.attack_range, ut) * rules.by_type(utt.can_attack, ut)
+    lo = jnp.zeros((cells,), _U)
+    hi = jnp.zeros((cells,), _U)
+    for k, (dx, dy) in enumerate(zip(_OFF_DX, _OFF_DY)):
+        d2 = dx * dx + dy * dy
+        if d2 == 0 or d2 > _R * _R:
+            continue
+        bit = (_shift(enemy, dy, dx, False).reshape(-1) & (r >= max(abs(dx), abs(dy)))
+               & (r * r >= d2)).astype(_U)
+        if k < 32:
+            lo = lo | (bit << k)
+        else:
+            hi = hi | (bit << (k - 32))
+    return raw, lo, hi, jnp.stack(nb_cell)
 
 
-def _filter(params: GameParams, state: GameState, comp):
-    """Remove destinations reserved by pending actions and produces unaffordable on top of the
-    player's pending produce costs (the decoder's tests against the pending reservations)."""
+def _assemble(raw, lo, hi):
+    """The three packed mask words from the raw components (any leading shape), as Java's
+    getValidActionArray sets them: a produce direction is listed when some type is affordable,
+    a type when some direction is free (every pair of an allowed direction and an allowed type
+    is then legal); the type bit of each kind when any of its parameters is."""
+    move = _field(raw, _RAW_MOVE, 4)
+    harvest = _field(raw, _RAW_HARVEST, 4)
+    ret = _field(raw, _RAW_RETURN, 4)
+    free = _field(raw, _RAW_FREE, 4)
+    afford = _field(raw, _RAW_AFFORD, NUM_TYPES)
+    source = _field(raw, _RAW_SOURCE, 1) == 1
+    zero = jnp.zeros_like(raw)
+    pdir = jnp.where(afford != 0, free, zero)
+    ptype = jnp.where(free != 0, afford, zero)
+    types = _bits([source, move != 0, harvest != 0, ret != 0, pdir != 0, (lo | hi) != 0])
+    w0 = (types | (move << MASK_MOVE) | (harvest << MASK_HARVEST) | (ret << MASK_RETURN)
+          | (pdir << MASK_PRODUCE_DIR) | (ptype << MASK_PRODUCE_TYPE))
+    return (jnp.where(source, w0, zero), jnp.where(source, lo, zero),
+            jnp.where(source, hi, zero))
+
+
+def _without(raw, taken_dirs):
+    """`raw` with the move and free-produce directions in the 4-bit `taken_dirs` removed."""
+    return raw & ~((taken_dirs << _RAW_MOVE) | (taken_dirs << _RAW_FREE))
+
+
+def _ok_cost_bits(params: GameParams, spent, resources):
+    """7-bit word: produce types whose cost fits on top of `spent` (`cost + spent <= R`)."""
+    return _bits([params.utt.cost[k] + spent <= resources for k in range(NUM_TYPES)])
+
+
+def _filter_raw(params: GameParams, state: GameState, raw, nb_cell, player):
+    """Filtered masks' removals: destinations reserved by pending actions of either player, and
+    produce types unaffordable on top of the player's pending produce costs (the decoder's tests
+    against the pending reservations, spec §5.1)."""
     _, pending_cost = issue_lib.pending_reservations(params, state)
     reserved = reserved_cells(params, state)
-    taken = reserved.at[comp["nb_cell"]].get(mode="fill", fill_value=True)  # (cells, 4)
-    p = jnp.clip(comp["player"], 0, 1)
-    ok_cost = params.utt.cost + pending_cost[p] <= comp["resources"]
-    return dict(comp, move=comp["move"] & ~taken, free=comp["free"] & ~taken,
-                afford=comp["afford"] & ok_cost[None, :])
+    taken = _bits([reserved.at[nb_cell[d]].get(mode="fill", fill_value=True)
+                   for d in range(NUM_DIRS)])
+    p = jnp.clip(jnp.asarray(player, jnp.int32), 0, 1)
+    ok = _ok_cost_bits(params, pending_cost[p], state.player_resources[p])
+    return _without(raw, taken) & ~((~ok & ((1 << NUM_TYPES) - 1)) << _RAW_AFFORD)
 
 
-def action_masks(params: GameParams, state: GameState, player, *, filtered: bool = False):
-    """`(cell_mask (Hp*Wp, 78) bool, source (Hp*Wp,) bool)` of `player` (may be traced).
+def pack_mask(mask):
+    """`(..., 78)` bool -> `(..., 3)` uint32 in the packed layout (see `unpack_mask`)."""
+    m = mask.astype(_U)
+    shifts = jnp.arange(32, dtype=_U)
+    w0 = jnp.sum(m[..., :_W0_BITS] << shifts[:_W0_BITS], axis=-1, dtype=_U)
+    w1 = jnp.sum(m[..., _W0_BITS:_W0_BITS + 32] << shifts, axis=-1, dtype=_U)
+    w2 = jnp.sum(m[..., _W0_BITS + 32:] << shifts[:MASK_LEN - _W0_BITS - 32], axis=-1, dtype=_U)
+    return jnp.stack([w0, w1, w2], axis=-1)
+
+
+def _unpack(w0, w1, w2):
+    k = jnp.arange(MASK_LEN, dtype=jnp.int32)
+    word = jnp.where(k < _W0_BITS, w0[..., None],
+                     jnp.where(k < _W0_BITS + 32, w1[..., None], w2[..., None]))
+    bit = jnp.where(k < _W0_BITS, k, jnp.where(k < _W0_BITS + 32, k - _W0_BITS,
+                                               k - _W0_BITS - 32)).astype(_U)
+    return ((word >> bit) & 1) == 1
+
+
+def unpack_mask(words):
+    """`(..., 3)` uint32 packed masks -> `(..., 78)` bool (gym layout)."""
+    return _unpack(words[..., 0], words[..., 1], words[..., 2])
+
+
+def action_masks(params: GameParams, state: GameState, player, *, filtered: bool = False,
+                 packed: bool = False):
+    """`(cell_mask, source)` of `player` (may be traced): `cell_mask` `(Hp*Wp, 78)` bool, or
+    `(Hp*Wp, 3)` uint32 with `packed=True` (see `unpack_mask`); `source` `(Hp*Wp,)` bool.
 
     Unfiltered: Java 0.6.0's `getMasks(player)` (index 0 of its 79 is `source`). Filtered: also
     without the destinations reserved by pending actions and the produce types the player cannot
     afford on top of its pending produce costs (see the module doc)."""
-    comp = _components(params, state, player)
+    raw, lo, hi, nb_cell = _raw_components(params, state, player)
     if filtered:
-        comp = _filter(params, state, comp)
-    mask = _assemble(comp["source"], comp["move"], comp["harvest"], comp["ret"], comp["free"],
-                     comp["afford"], comp["attack"])
-    return mask, comp["source"]
+        raw = _filter_raw(params, state, raw, nb_cell, player)
+    w0, w1, w2 = _assemble(raw, lo, hi)
+    source = _field(raw, _RAW_SOURCE, 1) == 1
+    if packed:
+        return _stack_words(w0, w1, w2), source
+    return _unpack(w0, w1, w2), source
+
+
+def _stack_words(w0, w1, w2):
+    return _stack_minor([w0, w1, w2])
+
+
+def _stack_minor(parts):
+    """`jnp.stack(parts, -1)` written as a broadcast select: XLA:CPU fuses a minor-dimension
+    concatenate with all its producers into one loop that evaluates every operand's whole
+    expression per element, several times slower than this."""
+    j = jnp.arange(len(parts))
+    out = parts[-1][..., None]
+    for i in range(len(parts) - 2, -1, -1):
+        out = jnp.where(j == i, parts[i][..., None], out)
+    return out
 
 
 # ------------------------------------------------------------------------------------------------
 # Samplers.
 
-def _nth_set(seg, r):
-    """Index of the `r`-th (0-based) True of each row of `seg` (..., k); 0 where none is."""
-    cum = jnp.cumsum(seg.astype(jnp.int32), axis=-1)
-    return jnp.argmax(seg & (cum > r[..., None]), axis=-1).astype(jnp.int32)
+def _segments(w0, w1, w2):
+    """The 7 components' option bits: `(bits, width)` per component; the attack component is two
+    words `(w1, w2)` of widths 32 and 17."""
+    return [(_field(w0, lo, hi - lo), hi - lo) for lo, hi in MASK_SEGMENTS[:6]] + [
+        ((w1, w2), MASK_LEN - MASK_ATTACK)]
+
+
+def _select_bit(word, r):
+    """Position of the `r`-th (0-based) set bit of the uint32 `word`, elementwise, by a binary
+    search on popcounts (5 steps; a 32-step scan would be a long serial chain per element).
+    Meaningless where `word` has no more than `r` set bits."""
+    pos = jnp.zeros(jnp.shape(word), jnp.int32)
+    r = r.astype(_U)
+    for half in (16, 8, 4, 2, 1):
+        low = jax.lax.population_count(word & ((1 << half) - 1))
+        right = r >= low
+        r = jnp.where(right, r - low, r)
+        pos = jnp.where(right, pos + half, pos)
+        word = jnp.where(right, word >> half, word)
+    return pos
+
+
+def _pick(words, r):
+    """The `r`-th set bit over one word or the pair `(lo, hi)` (hi's bits numbered from 32)."""
+    if len(words) == 1:
+        return _select_bit(words[0], r)
+    lo, hi = words
+    n_lo = jax.lax.population_count(lo).astype(jnp.int32)
+    in_hi = r >= n_lo
+    return jnp.where(in_hi, 32 + _select_bit(hi, r - n_lo), _select_bit(lo, r))
 
 
 def random_valid_rows(key, cell_mask, source):
     """`(Hp*Wp, 7)` int32: at each source cell, every component uniform among the options its
-    segment of `cell_mask` allows (0 where none is); other cells 0. One uint32 per cell is split in
-    mixed radix by the per-cell option counts, like `sampling.rows_from_bits` (their product is
-    at most 526,848, so each choice is off uniform by at most 1 part in 8,152)."""
-    bits = jax.random.bits(key, cell_mask.shape[:-1], jnp.uint32)
-    comps = []
-    for lo, hi in MASK_SEGMENTS:
-        seg = cell_mask[..., lo:hi]
-        count = jnp.maximum(jnp.sum(seg, axis=-1, dtype=jnp.int32), 1).astype(jnp.uint32)
-        comps.append(_nth_set(seg, (bits % count).astype(jnp.int32)))
-        bits = bits // count
-    rows = jnp.stack(comps, axis=-1)
-    return jnp.where(source[..., None], rows, 0)
+    segment of `cell_mask` allows (0 where none is); other cells 0. `cell_mask` is `(..., 78)`
+    bool or packed `(..., 3)` uint32 (`action_masks(..., packed=True)`, faster). One uint32 per
+    cell is split in mixed radix by the per-cell option counts, like `sampling.rows_from_bits`
+    (their product is at most 526,848, so each choice is off uniform by at most 1 part in
+    8,152).
+
+    All 7 components are computed in one `(cells, 7)` broadcast (component j recomputes the
+    option counts before it for its radix): separate per-component computations would each get
+    the whole mask computation fused into them by XLA:CPU, i.e. computed 7 times."""
+    if cell_mask.dtype != _U:
+        cell_mask = pack_mask(cell_mask)
+    w0, w1, w2 = (cell_mask[..., i][..., None] for i in range(PACKED_WORDS))
+    bits = jax.random.bits(key, cell_mask.shape[:-1], _U)[..., None]
+    j = jnp.arange(7)
+    counts = [jax.lax.population_count(_field(w0, lo, hi - lo)) for lo, hi in MASK_SEGMENTS[:6]]
+    counts.append(jax.lax.population_count(w1) + jax.lax.population_count(w2))
+    radix = jnp.ones_like(bits)
+    count = counts[-1]
+    seg = jnp.zeros_like(w0)
+    for i in range(6):
+        radix = jnp.where(j > i, radix * jnp.maximum(counts[i], 1), radix)
+        count = jnp.where(j == i, counts[i], count)
+        lo, hi = MASK_SEGMENTS[i]
+        seg = jnp.where(j == i, _field(w0, lo, hi - lo), seg)
+    r = ((bits // radix) % jnp.maximum(count, 1)).astype(jnp.int32)
+    pick = jnp.where(j == 6, _pick((w1, w2), r), _select_bit(seg, r))
+    return jnp.where((count > 0) & source[..., None], pick, 0)
 
 
 def _segment_argmax(score):
@@ -193,18 +334,21 @@ def _collision_free(key, params: GameParams, state: GameState, players, logits, 
     """Core of the collision-free samplers: `players` is a tuple of player ids (one, or (0, 1)
     for self-play) whose idle units are sampled in decode order, the later players' units after
     the earlier ones', with one shared record of taken cells and accumulated costs (as the
-    engine's decoder keeps one accumulator for a self-play step). `logits` `(P, cells, 78)`."""
+    engine's decoder keeps one accumulator for a self-play step). `logits` `(P, cells, 78)`.
+
+    The per-cell components are computed once, vectorised; the loop only looks up its unit's
+    packed components, removes the four neighbours taken so far and the types it can no longer
+    afford, and samples 78 logits."""
     num = len(players)
     cells = params.padded_height * params.padded_width
-    comps = [_components(params, state, p) for p in players]
-    if filtered:
-        comps = [_filter(params, state, c) for c in comps]
-    stack = {k: jnp.stack([c[k] for c in comps]) for k in
-             ("source", "move", "harvest", "ret", "free", "afford", "attack")}
-    nb_cell = comps[0]["nb_cell"]
+    parts = [_raw_components(params, state, p) for p in players]
+    raw = jnp.stack([q[0] for q in parts])
+    lo = jnp.stack([q[1] for q in parts])
+    hi = jnp.stack([q[2] for q in parts])
+    nb_cell = parts[0][3]  # (4, cells), the same for every player
     pid = jnp.stack([jnp.asarray(p, jnp.int32) for p in players])
-    order = jnp.where(stack["source"],
-                      jnp.arange(cells, dtype=jnp.int32)[None, :]
+    source = _field(raw, _RAW_SOURCE, 1) == 1
+    order = jnp.where(source, jnp.arange(cells, dtype=jnp.int32)[None, :]
                       + cells * jnp.arange(num, dtype=jnp.int32)[:, None], _BIG).reshape(-1)
     cost = params.utt.cost.astype(jnp.int32)
     resources = state.player_resources
@@ -215,6 +359,8 @@ def _collision_free(key, params: GameParams, state: GameState, players, logits, 
         taken0 = jnp.zeros((cells,), bool)
         acc0 = jnp.zeros((2,), jnp.int32)
     logits = logits.reshape(num * cells, MASK_LEN)
+    raw, lo, hi = raw.reshape(-1), lo.reshape(-1), hi.reshape(-1)
+    afford_mask = ((1 << NUM_TYPES) - 1) << _RAW_AFFORD
 
     def body(_, carry):
         taken, acc, rows, used, last = carry
@@ -223,15 +369,15 @@ def _collision_free(key, params: GameParams, state: GameState, players, logits, 
         kk = jnp.where(active, k, 0)
         phase, c = kk // cells, kk % cells
         p = jnp.clip(pid[phase], 0, 1)
-        nbc = nb_cell[c]
-        nb_taken = taken.at[nbc].get(mode="fill", fill_value=True)
-        pick = lambda name: stack[name][phase, c]  # noqa: E731
-        afford = pick("afford") & (cost + acc[p] <= resources[p])
-        m = _assemble(pick("source") & active, pick("move") & ~nb_taken, pick("harvest"),
-                      pick("ret"), pick("free") & ~nb_taken, afford, pick("attack"))
+        nbc = nb_cell[:, c]
+        taken_dirs = _bits([taken.at[nbc[d]].get(mode="fill", fill_value=True)
+                            for d in range(NUM_DIRS)])
+        ok = _ok_cost_bits(params, acc[p], resources[p])
+        r = _without(raw[kk], taken_dirs) & ~((~ok << _RAW_AFFORD) & afford_mask)
+        r = jnp.where(active, r, 0)
+        m = _unpack(*_assemble(r, lo[kk], hi[kk]))
         g = jax.random.gumbel(jax.random.fold_in(key, kk), (MASK_LEN,))
-        score = jnp.where(m, logits[kk] + g, -jnp.inf)
-        row = _segment_argmax(score)
+        row = _segment_argmax(jnp.where(m, logits[kk] + g, -jnp.inf))
         t = row[0]
         dest = jnp.where(t == MOVE, nbc[row[1]], nbc[row[4]])
         claims = active & ((t == MOVE) | (t == PRODUCE))
@@ -243,7 +389,7 @@ def _collision_free(key, params: GameParams, state: GameState, players, logits, 
         used = used.at[at].set(m, mode="drop")
         return taken, acc, rows, used, jnp.where(active, k, last)
 
-    count = batch_max(jnp.sum(stack["source"]))
+    count = batch_max(jnp.sum(source))
     init = (taken0, acc0, jnp.zeros((num * cells, 7), jnp.int32),
             jnp.zeros((num * cells, MASK_LEN), bool), jnp.int32(-1))
     _, _, rows, used, _ = jax.lax.fori_loop(0, count, body, init)
@@ -280,5 +426,6 @@ def sample_collision_free_selfplay(key, params: GameParams, state: GameState, lo
 
 
 __all__ = ["MASK_ATTACK", "MASK_HARVEST", "MASK_LEN", "MASK_MOVE", "MASK_PRODUCE_DIR",
-           "MASK_PRODUCE_TYPE", "MASK_RETURN", "MASK_SEGMENTS", "MASK_TYPE", "action_masks",
-           "random_valid_rows", "sample_collision_free", "sample_collision_free_selfplay"]
+           "MASK_PRODUCE_TYPE", "MASK_RETURN", "MASK_SEGMENTS", "MASK_TYPE", "PACKED_WORDS",
+           "action_masks", "pack_mask", "random_valid_rows", "sample_collision_free",
+           "sample_collision_free_selfplay", "unpack_mask"]

@@ -172,8 +172,40 @@ def _relative_owner(owner, player):
     return jnp.where(owner < 0, 0, jnp.where(owner == player, 1, 2))
 
 
-def _one_hot(index, size, dtype):
-    return (index[:, None] == jnp.arange(size, dtype=index.dtype)).astype(dtype)
+def _one_hot(index, size):
+    """The `size` one-hot planes (each `(cells,)` bool) of an integer feature."""
+    return [index == i for i in range(size)]
+
+
+def _emit(planes, dtype):
+    """Stack per-channel planes (each `(cells,)`: bool, or float for continuous channels) into
+    `(cells, C)` of `dtype`. The bool planes are or-ed into uint32 words (elementwise, one fused
+    loop) and unpacked by one broadcast shift; a direct minor-dimension stack of ~30-70 planes
+    is fused by XLA:CPU into a loop that evaluates every plane's expression per element, several
+    times slower."""
+    num = len(planes)
+    k = jnp.arange(num)
+    words = []
+    bit_of = []
+    for i, plane in enumerate(planes):
+        if plane.dtype == jnp.bool_:
+            n = sum(1 for b in bit_of if b is not None)
+            if n % 32 == 0:
+                words.append(jnp.zeros(plane.shape, jnp.uint32))
+            words[-1] = words[-1] | (plane.astype(jnp.uint32) << (n % 32))
+            bit_of.append(n)
+        else:
+            bit_of.append(None)
+    word_idx = jnp.array([0 if b is None else b // 32 for b in bit_of])
+    bit = jnp.array([0 if b is None else b % 32 for b in bit_of], jnp.uint32)
+    word = words[-1][:, None]
+    for w in range(len(words) - 2, -1, -1):
+        word = jnp.where(word_idx == w, words[w][:, None], word)
+    out = ((word >> bit) & 1).astype(dtype)
+    for i, plane in enumerate(planes):
+        if bit_of[i] is None:
+            out = jnp.where(k == i, plane.astype(dtype)[:, None], out)
+    return out
 
 
 def observe(params: GameParams, state: GameState, player, *, encoding: str = "standard",
@@ -195,27 +227,26 @@ def observe(params: GameParams, state: GameState, player, *, encoding: str = "st
     if encoding == "standard":
         dt = jnp.uint8
         action = jnp.where(c["busy"], state.action_type[c["slot"]].astype(jnp.int32), 0)
-        parts = [
-            _one_hot(jnp.clip(c["hp"], 0, 4), 5, dt),
-            _one_hot(jnp.clip(c["resources"], 0, 4), 5, dt),
-            _one_hot(_relative_owner(c["owner"], player), 3, dt),
-            _one_hot(c["unit_type"] + 1, NUM_TYPES + 1, dt),
-            _one_hot(action, 6, dt),
-        ]
+        planes = (_one_hot(jnp.clip(c["hp"], 0, 4), 5)
+                  + _one_hot(jnp.clip(c["resources"], 0, 4), 5)
+                  + _one_hot(_relative_owner(c["owner"], player), 3)
+                  + _one_hot(c["unit_type"] + 1, NUM_TYPES + 1)
+                  + _one_hot(action, 6))
         if terrain_planes:
-            parts.append(jnp.stack([~wall, wall], axis=-1).astype(dt))
+            planes += [~wall, wall]
     else:
         dt = jnp.float32
-        parts = _extended_parts(params, state, c, player, wall)
+        planes = _extended_planes(params, state, c, player, wall)
     if reserved_channel:
-        parts.append(reserved_cells(params, state)[:, None].astype(dt))
-    planes = jnp.concatenate(parts, axis=-1)
-    planes = jnp.where(keep[:, None], planes, jnp.zeros((), dt))
-    return planes.reshape(hp_, wp, planes.shape[-1])
+        planes.append(reserved_cells(params, state))
+    planes = [jnp.where(keep, p, jnp.zeros((), p.dtype)) for p in planes]
+    out = _emit(planes, dt)
+    return out.reshape(hp_, wp, out.shape[-1])
 
 
-def _extended_parts(params: GameParams, state: GameState, c, player, wall):
-    """The 73 extended channels (GameStateWrapper.getVectorObservation + the thesis's encoder)."""
+def _extended_planes(params: GameParams, state: GameState, c, player, wall):
+    """The 73 extended channels (GameStateWrapper.getVectorObservation + the thesis's encoder),
+    as per-channel planes (bool, or float32 for the continuous ones)."""
     f = jnp.float32
     s = c["slot"]
     busy = c["busy"]
@@ -237,32 +268,26 @@ def _extended_parts(params: GameParams, state: GameState, c, player, wall):
     eta = jnp.where(busy, jnp.clip(state.action_start[s] + state.action_duration[s] - state.time,
                                    0, 255), 0)
     unit_type = jnp.where(reserved_cells(params, state), EXT_PENDING_TYPE, c["unit_type"] + 1)
-    resources = c["resources"].astype(f)
-    parts = [
-        jnp.clip(c["hp"].astype(f) / HP_NORM, 0.0, 1.0)[:, None],
-        jnp.clip(resources / RESOURCES_NORM, 0.0, 1.0)[:, None],
-        (c["resources"] >= 1).astype(f)[:, None],
-        _one_hot(_relative_owner(c["owner"], player), 3, f),
-        _one_hot(unit_type, NUM_TYPES + 2, f),
-        _one_hot(atype, 6, f),
-        _one_hot(dir_feature(MOVE), 5, f),
-        _one_hot(dir_feature(HARVEST), 5, f),
-        _one_hot(dir_feature(RETURN), 5, f),
-        _one_hot(dir_feature(PRODUCE), 5, f),
-        _one_hot(ptype, NUM_TYPES + 1, f),
-        _one_hot(attack, 6, f),
-        (eta.astype(f) / ETA_NORM)[:, None],
-        (eta >= 5).astype(f)[:, None],
-        (eta >= 10).astype(f)[:, None],
-        (~wall).astype(f)[:, None],
-    ]
+    planes = ([jnp.clip(c["hp"].astype(f) / HP_NORM, 0.0, 1.0),
+               jnp.clip(c["resources"].astype(f) / RESOURCES_NORM, 0.0, 1.0),
+               c["resources"] >= 1]
+              + _one_hot(_relative_owner(c["owner"], player), 3)
+              + _one_hot(unit_type, NUM_TYPES + 2)
+              + _one_hot(atype, 6)
+              + _one_hot(dir_feature(MOVE), 5)
+              + _one_hot(dir_feature(HARVEST), 5)
+              + _one_hot(dir_feature(RETURN), 5)
+              + _one_hot(dir_feature(PRODUCE), 5)
+              + _one_hot(ptype, NUM_TYPES + 1)
+              + _one_hot(attack, 6)
+              + [eta.astype(f) / ETA_NORM, eta >= 5, eta >= 10, ~wall])
     n = c["has"].shape[0]
     for p in (player, 1 - player):
         r = state.player_resources[jnp.clip(p, 0, 1)]
-        glob = jnp.concatenate([jnp.clip(r.astype(f) / PLAYER_RESOURCES_NORM, 0.0, 1.0)[None],
-                                (r >= jnp.array(_RES_THRESHOLDS)).astype(f)])
-        parts.append(jnp.broadcast_to(glob, (n, glob.shape[0])))
-    return parts
+        planes.append(jnp.broadcast_to(jnp.clip(r.astype(f) / PLAYER_RESOURCES_NORM, 0.0, 1.0),
+                                       (n,)))
+        planes += [jnp.broadcast_to(r >= t, (n,)) for t in _RES_THRESHOLDS]
+    return planes
 
 
 __all__ = [
