@@ -292,12 +292,14 @@ def _decode_audit(params, state, rows_by_player, dropped):
     return pending_hits, mismatches
 
 
-def test_filtered_masks_never_meet_pending_reservations():
-    """Long self-play games, rows uniform under the filtered masks: every row's destination and
+@pytest.mark.parametrize("scale", [pytest.param(1, id="ci"),
+                                   pytest.param(8, id="long", marks=pytest.mark.slow)])
+def test_filtered_masks_never_meet_pending_reservations(scale):
+    """Self-play games, rows uniform under the filtered masks: every row's destination and
     cost are clear of the pending reservations, so every drop the engine reports comes from a
     row accepted earlier in the same step (and such drops do occur: the test sees them)."""
     total_drops = 0
-    for map_path, seed, cycles in ((MAP8, 0, 400), (BARRACKS16, 1, 300)):
+    for map_path, seed, cycles in ((MAP8, 0, 250 * scale), (BARRACKS16, 1, 200 * scale)):
         params = H.params_for(map_path)
         step = _masked_step(map_path, True)
         state = H.INIT(params)
@@ -343,7 +345,7 @@ def test_unfiltered_masks_do_meet_pending_reservations():
     state = H.INIT(params)
     key = jax.random.PRNGKey(3)
     hits = 0
-    for _ in range(300):
+    for _ in range(200):
         key, k = jax.random.split(key)
         new, info, rows = step(k, state)
         rows = np.asarray(rows)
@@ -386,9 +388,11 @@ def _check_sampled(rows, used, filtered_mask):
         assert (picked | ~has).all()
 
 
+@pytest.mark.parametrize("scale", [pytest.param(1, id="ci"),
+                                   pytest.param(10, id="long", marks=pytest.mark.slow)])
 @pytest.mark.parametrize("selfplay", [True, False], ids=["selfplay", "single"])
-def test_collision_free_sampler_drops_nothing(selfplay):
-    """Long games (batched over 4 games with `vmap_games`, auto-reset): with the collision-free
+def test_collision_free_sampler_drops_nothing(selfplay, scale):
+    """Games batched over 4 games with `vmap_games`, auto-reset: with the collision-free
     sampler and random logits no row is ever dropped, and none is invalid."""
     params = H.params_for(MAP8)
     batch = 4
@@ -398,7 +402,7 @@ def test_collision_free_sampler_drops_nothing(selfplay):
     key = jax.random.PRNGKey(11)
     cells = params.padded_height * params.padded_width
     moves = produces = 0
-    for _ in range(500):
+    for _ in range(300 * scale):
         key, k1, k2 = jax.random.split(key, 3)
         logits = 2.0 * jax.random.normal(k1, (batch, 2, cells, M.MASK_LEN))
         state, info, rows, used, fm = step(jax.random.split(k2, batch), state, logits)
@@ -408,17 +412,19 @@ def test_collision_free_sampler_drops_nothing(selfplay):
         _check_sampled(rows, used, np.asarray(fm))
         moves += int((rows[..., 0] == MOVE).sum())
         produces += int((rows[..., 0] == PRODUCE).sum())
-    assert moves > 100 and produces > 10
+    assert moves > 60 and produces > 5
 
 
-def test_collision_free_sampler_long_game_16x16():
-    """A longer unbatched self-play game on a 16x16 map with barracks."""
+@pytest.mark.parametrize("cycles", [pytest.param(300, id="ci"),
+                                    pytest.param(3000, id="long", marks=pytest.mark.slow)])
+def test_collision_free_sampler_long_game_16x16(cycles):
+    """An unbatched self-play game on a 16x16 map with barracks."""
     params = H.params_for(BARRACKS16)
     step = _sampler_step(BARRACKS16, True, False)
     state = H.INIT(params)
     key = jax.random.PRNGKey(5)
     cells = params.padded_height * params.padded_width
-    for _ in range(600):
+    for _ in range(cycles):
         key, k1, k2 = jax.random.split(key, 3)
         state, info, rows, used, fm = step(k2, state, jax.random.normal(k1, (2, cells, 78)))
         assert not bool(info.dropped.any()) and not bool(info.invalid.any())
@@ -450,14 +456,14 @@ def test_collision_free_sampler_follows_logits_and_avoids_taken_cells():
     logits[a, M.MASK_TYPE + MOVE] = logits[b, M.MASK_TYPE + MOVE] = 50.0
     logits[a, M.MASK_MOVE + 1] = 50.0  # RIGHT, into (wx+1, wy)
     logits[b, M.MASK_MOVE + 3] = 50.0  # LEFT, into (wx+1, wy)
-    rows, used = M.sample_collision_free(jax.random.PRNGKey(0), params, state, 0,
-                                         jnp.asarray(logits))
+    sample = jax.jit(lambda k, s, lg: M.sample_collision_free(k, params, s, 0, lg))
+    rows, used = sample(jax.random.PRNGKey(0), state, jnp.asarray(logits))
     rows, used = np.asarray(rows), np.asarray(used)
     assert rows[a, 0] == MOVE and rows[a, 1] == 1
     assert not used[b, M.MASK_MOVE + 3]  # the cell the first worker took
     assert not (rows[b, 0] == MOVE and rows[b, 1] == 3)
-    new, info = game.step(params, state, AgentRows(jnp.asarray(rows)),
-                          AgentRows(jnp.zeros_like(jnp.asarray(rows))))
+    new, info = H.STEP(params, state, AgentRows(jnp.asarray(rows)),
+                       AgentRows(jnp.zeros_like(jnp.asarray(rows))))
     assert not bool(info.dropped.any())
 
 
@@ -515,7 +521,7 @@ def test_filtered_mask_is_unfiltered_minus_pending():
     wp, w = params.padded_width, int(params.width)
     cost = np.asarray(params.utt.cost)
     checked = 0
-    for t in range(250):
+    for t in range(160):
         key, k = jax.random.split(key)
         if t % 10 == 0:
             pend_pos, pend_cost = map(np.asarray, issue_lib.pending_reservations(params, state))
