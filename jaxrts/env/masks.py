@@ -297,32 +297,39 @@ def _pick(words, r):
 def random_valid_rows(key, cell_mask, source):
     """`(Hp*Wp, 7)` int32: at each source cell, every component uniform among the options its
     segment of `cell_mask` allows (0 where none is); other cells 0. `cell_mask` is `(..., 78)`
-    bool or packed `(..., 3)` uint32 (`action_masks(..., packed=True)`, faster). One uint32 per
+    bool (the faster input when the mask is computed in the same jit) or packed `(..., 3)`
+    uint32 (`action_masks(..., packed=True)`). One uint32 per
     cell is split in mixed radix by the per-cell option counts, like `sampling.rows_from_bits`
     (their product is at most 526,848, so each choice is off uniform by at most 1 part in
     8,152).
 
-    All 7 components are computed in one `(cells, 7)` broadcast (component j recomputes the
-    option counts before it for its radix): separate per-component computations would each get
-    the whole mask computation fused into them by XLA:CPU, i.e. computed 7 times."""
-    if cell_mask.dtype != _U:
-        cell_mask = pack_mask(cell_mask)
-    w0, w1, w2 = (cell_mask[..., i][..., None] for i in range(PACKED_WORDS))
-    bits = jax.random.bits(key, cell_mask.shape[:-1], _U)[..., None]
-    j = jnp.arange(7)
-    counts = [jax.lax.population_count(_field(w0, lo, hi - lo)) for lo, hi in MASK_SEGMENTS[:6]]
-    counts.append(jax.lax.population_count(w1) + jax.lax.population_count(w2))
-    radix = jnp.ones_like(bits)
-    count = counts[-1]
-    seg = jnp.zeros_like(w0)
-    for i in range(6):
-        radix = jnp.where(j > i, radix * jnp.maximum(counts[i], 1), radix)
-        count = jnp.where(j == i, counts[i], count)
-        lo, hi = MASK_SEGMENTS[i]
-        seg = jnp.where(j == i, _field(w0, lo, hi - lo), seg)
-    r = ((bits // radix) % jnp.maximum(count, 1)).astype(jnp.int32)
-    pick = jnp.where(j == 6, _pick((w1, w2), r), _select_bit(seg, r))
-    return jnp.where((count > 0) & source[..., None], pick, 0)
+    """
+    # Packing a bool mask is a reduction, which XLA:CPU materialises; packed words straight
+    # from `action_masks` would instead have the whole mask computation fused into (and
+    # recomputed by) this sampler's loops, so they take the same route (measured: 5-6x faster).
+    if cell_mask.dtype == _U:
+        cell_mask = unpack_mask(cell_mask)
+    cell_mask = pack_mask(cell_mask)
+    w0, w1, w2 = (cell_mask[..., i] for i in range(PACKED_WORDS))
+    bits = jax.random.bits(key, w0.shape, _U)
+    packed = jnp.zeros_like(w0)
+    for (seg, _), shift in zip(_segments(w0, w1, w2), _ROW_SHIFTS):
+        words = seg if isinstance(seg, tuple) else (seg,)
+        count = sum(jax.lax.population_count(w) for w in words)
+        pick = _pick(words, (bits % jnp.maximum(count, 1)).astype(jnp.int32))
+        packed = packed | (jnp.where(count > 0, pick, 0).astype(_U) << shift)
+        bits = bits // jnp.maximum(count, 1)
+    packed = jnp.where(source, packed, 0)
+    # One uint32 per cell computed in one elementwise pass, then unpacked by a broadcast shift:
+    # seven separate per-component outputs would each get the whole mask computation fused
+    # into them by XLA:CPU (computed seven times).
+    return ((packed[..., None] >> jnp.array(_ROW_SHIFTS, _U)) & jnp.array(_ROW_FIELD_MASKS, _U)
+            ).astype(jnp.int32)
+
+
+# Bit offsets and field masks of the 7 components in a packed row (3+2+2+2+2+3+6 bits).
+_ROW_SHIFTS = (0, 3, 5, 7, 9, 11, 14)
+_ROW_FIELD_MASKS = (7, 3, 3, 3, 3, 7, 63)
 
 
 def _segment_argmax(score):
