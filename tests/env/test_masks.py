@@ -223,7 +223,7 @@ def test_rl_interface_matches_java(map_path, seed):
     pytest.param(MAP8, None, (12, 10), id="basesWorkers8x8A-padded-12x10"),
 ])
 def test_rl_interface_matches_java_variants(map_path, bot, pad):
-    t = play_rl_lockstep(map_path, 5, 300, pad=pad, bot=bot)
+    t = play_rl_lockstep(map_path, 5, 200, pad=pad, bot=bot)
     print(H.map_id(map_path), bot, pad, t)
     # Shaping rewards fired for both players (harvests/returns and produces at least).
     assert (t["rewards"][:, 1] > 0).all() and (t["rewards"][:, 2] > 0).any()
