@@ -40,7 +40,7 @@ PREFIX = "update_"
 # the compiled updates compute: naming, host-loop cadence, evaluation and output settings.
 RESUME_FREE_FIELDS = frozenset({
     "exp_name", "run_dir", "resume", "updates_per_chunk", "eval_interval", "eval_games",
-    "final_eval_games", "eval_bots", "eval_deterministic",
+    "final_eval_games", "eval_bots", "eval_deterministic", "replay_gif",
 })
 
 

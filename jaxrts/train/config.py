@@ -283,6 +283,8 @@ class TrainConfig:
     """Parent directory of run directories."""
     resume: bool = False
     """Continue the run in run_dir/exp_name from its latest checkpoint."""
+    replay_gif: str | None = None
+    """After training, render one evaluation game (learner on P0 vs the first eval bot) to this GIF."""
 
     # ------------------------------------------------------------------------------------------
     # Derived quantities (not fields: they follow from the fields above).

@@ -1,0 +1,349 @@
+"""PPO as one compiled function: `make_train(config) -> train(key)` (PureJaxRL-style).
+
+One PPO *update* is, inside `jit`:
+1. a rollout `lax.scan` of `num_steps` steps: the learner's network acts for the whole env batch
+   (one forward pass), every opponent group steps its own envs with its own bot (rollout.py),
+   episodes auto-reset and their returns / outcomes are accumulated;
+2. GAE backwards (`gae.gae`, `lax.scan`), optionally PAE;
+3. `update_epochs` epochs × `num_minibatches` minibatches of the clipped PPO loss
+   (`losses.ppo_loss`), each a gradient step of the optax chain (clip 0.5, Adam, annealed LR),
+   with the entropy coefficient of this update and per-minibatch advantage normalisation.
+
+`Trainer.update_chunk(runner, n)` runs n updates as one `lax.scan` (the host loop's chunk);
+`train(key)` runs all of them. Everything is a pure function of the `RunnerState` (network and
+optimiser state, env and bot states, running episode accumulators, MCW win-rate windows, PRNG key,
+update counter), so `train_seeds` trains several seeds in one call (`jax.vmap(train)`, or
+`lax.map` where the vmapped program misbehaves: on jax 0.10.2's CPU runtime its execution has been
+seen to wedge with every thread parked, see tests/train/test_ppo.py) and a run cut into chunks is
+bit-identical to one that is not.
+
+Supported Table 9.2 mechanisms: `--hierarchical-mask`, `--autoregressive`, `--gelu`,
+`--spp-critic` (network options), `--pae-keep`, `--prioritized-sampling` (MCW), `--reward-schedule`,
+`--phase-steps` with `--phase-lr` / `--phase-ent-coef`, `--reward-unit-build-time`,
+`--extended-obs`, `--filtered-masks`, `--reserved-obs` (env options), and `--bootstrap-truncated`.
+The others are refused by `check_supported` with the flag's name (never silently ignored).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxrts.train import gae as gae_lib
+from jaxrts.train import losses, optim, schedule
+from jaxrts.train import rollout as rollout_lib
+from jaxrts.train.config import ConfigError, TrainConfig, validate
+
+# Table 9.2 flags the compiled trainer does not implement yet: each is refused by name.
+UNSUPPORTED_FLAGS = ("triple_value_heads", "popart", "hl_gauss", "adaptive_opponents", "pfsp",
+                     "aux_spatial", "aux_unit_count", "aux_contrastive", "aux_opponent_modeling",
+                     "augment_symmetry", "multi_map", "plr")
+
+
+def check_supported(config: TrainConfig) -> None:
+    on = [f for f in UNSUPPORTED_FLAGS if getattr(config, f)]
+    if config.frame_stack:
+        on.append("frame_stack")
+    if config.selfplay_pool_size:
+        on.append("selfplay_pool_size")
+    if config.advantage_weights is not None:
+        on.append("advantage_weights")
+    if on:
+        raise ConfigError(f"make_train does not implement {', '.join(on)} yet; turn "
+                          f"{'it' if len(on) == 1 else 'them'} off")
+
+
+# ---------------------------------------------------------------------------------------------
+# The policy: a thin adapter over jaxrts.nets' ActorCritic
+
+
+@dataclasses.dataclass(frozen=True)
+class Policy:
+    """`net` is a flax module with `act(obs, action_mask, source_mask, key=, actions=, greedy=,
+    hierarchical=) -> PolicyOutput` (jaxrts.nets.ActorCritic); the value is its "shaped" head."""
+
+    net: Any
+    hierarchical: bool = False
+
+    def init(self, key, obs):
+        return self.net.init(key, obs.planes[:1])
+
+    def act(self, params, key, obs, greedy: bool = False):
+        out = self.net.apply(params, obs.planes, obs.action_mask, obs.source_mask, key=key,
+                             greedy=greedy, hierarchical=self.hierarchical, method=self.net.act)
+        return out.actions, out.log_prob, out.values["shaped"]
+
+    def evaluate(self, params, obs, actions):
+        out = self.net.apply(params, obs.planes, obs.action_mask, obs.source_mask, actions=actions,
+                             hierarchical=self.hierarchical, method=self.net.act)
+        return out.log_prob, out.entropy, out.values["shaped"]
+
+    def value(self, params, obs):
+        return self.net.apply(params, obs.planes).values["shaped"]
+
+
+def make_policy(config: TrainConfig) -> Policy:
+    from jaxrts import nets  # noqa: PLC0415
+
+    options = dict(gelu=config.gelu, spp=config.spp_critic, autoregressive=config.autoregressive,
+                   ar_embed=config.ar_embed_dim)
+    if config.arch_channels is not None:
+        options["channels"] = config.arch_channels
+    return Policy(nets.make_network(config.architecture, **options), hierarchical=config.hierarchical_mask)
+
+
+# ---------------------------------------------------------------------------------------------
+# State
+
+
+@struct.dataclass
+class WinWindows:
+    """Per-group sliding windows of the last `W` outcomes (1 win, 0 otherwise) for MCW."""
+
+    outcomes: jnp.ndarray  # (K, W) float32
+    count: jnp.ndarray  # (K,) int32, filled entries (<= W)
+    ptr: jnp.ndarray  # (K,) int32, next write position
+
+    def win_rate(self):
+        """(K,) win rate over the window; 0.5 (a weight of 1) before any game ended."""
+        n = self.count.astype(jnp.float32)
+        return jnp.where(n > 0, jnp.sum(self.outcomes, axis=1) / jnp.maximum(n, 1.0), 0.5)
+
+
+def push_outcomes(win: WinWindows, group, done, outcome) -> WinWindows:
+    """Append the outcomes of `done` events (flat arrays in time order, `group` their group) to
+    each group's window; of more than W new events only the last W are kept (unique slots)."""
+    k_groups, width = win.outcomes.shape
+    outcomes, count, ptr = win.outcomes, win.count, win.ptr
+    rows = []
+    for k in range(k_groups):
+        m = done & (group == k)
+        rank = jnp.cumsum(m.astype(jnp.int32)) - 1
+        n = jnp.sum(m.astype(jnp.int32))
+        keep = m & (rank >= n - width)
+        pos = jnp.where(keep, (ptr[k] + rank) % width, width)
+        rows.append(outcomes[k].at[pos].set(outcome, mode="drop"))
+        count = count.at[k].set(jnp.minimum(count[k] + n, width))
+        ptr = ptr.at[k].set((ptr[k] + n) % width)
+    return WinWindows(outcomes=jnp.stack(rows), count=count, ptr=ptr)
+
+
+@struct.dataclass
+class RunnerState:
+    params: Any
+    opt_state: Any
+    env_states: Any
+    obs: Any
+    stats: rollout_lib.EnvStats
+    wins: WinWindows
+    key: jnp.ndarray
+    update: jnp.ndarray  # () int32, updates done
+
+
+@struct.dataclass
+class Transition:
+    obs: Any
+    action: jnp.ndarray
+    logp: jnp.ndarray
+    value: jnp.ndarray
+    reward: jnp.ndarray
+    terminated: jnp.ndarray
+    truncated: jnp.ndarray
+    final_value: jnp.ndarray
+    # episode bookkeeping (only meaningful where done)
+    ep_return: jnp.ndarray
+    ep_raw: jnp.ndarray
+    ep_length: jnp.ndarray
+    win: jnp.ndarray
+    draw: jnp.ndarray
+
+
+class Trainer(NamedTuple):
+    """The pieces of a compiled run. `init(key) -> RunnerState`; `update_chunk(runner, n) ->
+    (runner, metrics stacked over the n updates)`; `train(key) -> (runner, metrics)`;
+    `evaluate(params, key, bot, num_games, greedy)` (see `evaluation`)."""
+
+    config: TrainConfig
+    policy: Policy
+    batch: rollout_lib.EnvBatch
+    env_params: Any
+    init: Callable
+    update: Callable
+    update_chunk: Callable
+    train: Callable
+
+
+def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, ported="registry") -> Trainer:
+    """Validate `config` (host-side, before tracing) and build the pure training functions.
+
+    `policy` defaults to `make_policy(config)`; `bots` ({canonical name: (policy, init)}) to
+    `jaxrts.agents.registry`; `ported` is passed to `validate` (default: the registry)."""
+    if bots is not None and ported == "registry":
+        ported = frozenset(bots)
+    validate(config, ported=ported)
+    check_supported(config)
+    policy = policy or make_policy(config)
+    batch = rollout_lib.make_env_batch(config, bots)
+    env_params = rollout_lib.load_params(config)
+    tx = optim.make_optimizer(config)
+    ent_schedule = schedule.entropy_coef(config)
+    reward_schedule = schedule.reward_weights(config, rollout_lib.reward_weights(config))
+    group_of_env = jnp.asarray(batch.group_index())
+    num_groups = len(batch.groups)
+    B, T = batch.num_envs, config.num_steps
+    mb_size, n_mb = config.minibatch_size, config.num_minibatches
+
+    def init(key) -> RunnerState:
+        k_env, k_net, k_run = jax.random.split(key, 3)
+        env_states, obs = batch.reset(k_env, env_params)
+        params = policy.init(k_net, obs)
+        return RunnerState(
+            params=params, opt_state=tx.init(params), env_states=env_states, obs=obs,
+            stats=rollout_lib.EnvStats(ret=jnp.zeros((B,), jnp.float32),
+                                       raw=jnp.zeros((B, rewards_dim()), jnp.float32)),
+            wins=WinWindows(outcomes=jnp.zeros((num_groups, config.priority_window), jnp.float32),
+                            count=jnp.zeros((num_groups,), jnp.int32), ptr=jnp.zeros((num_groups,), jnp.int32)),
+            key=k_run, update=jnp.zeros((), jnp.int32))
+
+    def rollout(runner: RunnerState, key, params_env):
+        params = runner.params
+
+        def step(carry, k):
+            env_states, obs, stats = carry
+            k_act, k_env = jax.random.split(k)
+            action, logp, value = policy.act(params, k_act, obs)
+            env_states, next_obs, out = batch.step(k_env, env_states, action, params_env)
+            if config.bootstrap_truncated:
+                final_value = policy.value(params, out.final_obs)
+            else:
+                final_value = jnp.zeros_like(value)
+            done = out.terminated | out.truncated
+            ret = stats.ret + out.reward
+            raw = stats.raw + out.raw
+            tr = Transition(obs=obs, action=action, logp=logp, value=value, reward=out.reward,
+                            terminated=out.terminated, truncated=out.truncated, final_value=final_value,
+                            ep_return=ret, ep_raw=raw, ep_length=out.length,
+                            win=(out.winner == out.seat), draw=(out.winner < 0))
+            stats = rollout_lib.EnvStats(ret=jnp.where(done, 0.0, ret), raw=jnp.where(done[:, None], 0.0, raw))
+            return (env_states, next_obs, stats), tr
+
+        (env_states, obs, stats), traj = jax.lax.scan(
+            step, (runner.env_states, runner.obs, runner.stats), jax.random.split(key, T))
+        return runner.replace(env_states=env_states, obs=obs, stats=stats), traj
+
+    def loss_fn(params, mb, ent_coef):
+        logp, entropy, value = policy.evaluate(params, mb["obs"], mb["action"])
+        adv = mb["adv"]
+        if config.norm_adv:
+            adv = losses.normalize_advantages(adv, mb["keep"] if config.pae_keep > 0 else None)
+        if config.pae_keep > 0:
+            adv = jnp.where(mb["keep"], adv, 0.0)
+        total, terms = losses.ppo_loss(
+            logp, mb["logp"], adv, entropy, value, mb["value"], mb["ret"], clip_coef=config.clip_coef,
+            ent_coef=ent_coef, vf_coef=config.vf_coef, clip_vloss=config.clip_vloss,
+            weights=mb["weight"] if config.prioritized_sampling else None)
+        return total, terms
+
+    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+
+    def update(runner: RunnerState, _=None):
+        key, k_roll, k_perm = jax.random.split(runner.key, 3)
+        u = runner.update
+        params_env = env_params.replace(reward_weights=reward_schedule(u))
+        runner, traj = rollout(runner, k_roll, params_env)
+        last_value = policy.value(runner.params, runner.obs)
+        adv, ret = gae_lib.gae(traj.reward, traj.value, traj.terminated, traj.truncated, last_value,
+                               config.gamma, config.gae_lambda, final_values=traj.final_value,
+                               bootstrap_truncated=config.bootstrap_truncated)
+        done = traj.terminated | traj.truncated
+        keep = (gae_lib.pae_mask(traj.terminated, traj.truncated, config.pae_cutoff)
+                if config.pae_keep > 0 else jnp.ones_like(done))
+        groups_tb = jnp.broadcast_to(group_of_env, (T, B))
+        wins = push_outcomes(runner.wins, groups_tb.reshape(-1), done.reshape(-1),
+                             traj.win.reshape(-1).astype(jnp.float32))
+        weight = losses.mcw_weights(wins.win_rate(), groups_tb)
+        data = {"obs": traj.obs, "action": traj.action, "logp": traj.logp, "value": traj.value,
+                "adv": adv, "ret": ret, "keep": keep, "weight": weight}
+        data = jax.tree.map(lambda x: x.reshape((T * B,) + x.shape[2:]), data)
+        ent_coef = ent_schedule(u)
+
+        def epoch(carry, k):
+            def minibatch(carry, idx):
+                params, opt_state = carry
+                mb = jax.tree.map(lambda x: x[idx], data)
+                (loss, terms), grads = grad_fn(params, mb, ent_coef)
+                updates, opt_state = optim_update(grads, opt_state, params)
+                params = optax.apply_updates(params, updates)
+                terms = dict(terms, loss=loss, grad_norm=optax.global_norm(grads))
+                return (params, opt_state), terms
+
+            perm = jax.random.permutation(k, T * B)[: n_mb * mb_size].reshape(n_mb, mb_size)
+            return jax.lax.scan(minibatch, carry, perm)
+
+        (params, opt_state), terms = jax.lax.scan(
+            epoch, (runner.params, runner.opt_state), jax.random.split(k_perm, config.update_epochs))
+        metrics = {k: jnp.mean(v) for k, v in terms.items()}
+        metrics.update(episode_metrics(traj, done, groups_tb, num_groups))
+        metrics["explained_variance"] = losses.explained_variance(traj.value.reshape(-1), ret.reshape(-1))
+        metrics["ent_coef"] = ent_coef
+        metrics["learning_rate"] = schedule.learning_rate(config)(u)
+        metrics["mcw_win_rate"] = wins.win_rate()
+        runner = runner.replace(params=params, opt_state=opt_state, wins=wins, key=key, update=u + 1)
+        return runner, metrics
+
+    def optim_update(grads, opt_state, params):
+        return tx.update(grads, opt_state, params)
+
+    def update_chunk(runner: RunnerState, n: int):
+        return jax.lax.scan(update, runner, None, length=n)
+
+    def train(key):
+        runner = init(key)
+        return update_chunk(runner, config.num_updates)
+
+    return Trainer(config=config, policy=policy, batch=batch, env_params=env_params, init=init,
+                   update=update, update_chunk=update_chunk, train=train)
+
+
+def rewards_dim() -> int:
+    from jaxrts.env.rewards import NUM_COMPONENTS  # noqa: PLC0415
+
+    return NUM_COMPONENTS
+
+
+def episode_metrics(traj: Transition, done, groups_tb, num_groups: int) -> dict:
+    """Sums over the episodes that ended in this rollout, per opponent group: counts, wins,
+    draws, returns, per-component raw returns, lengths (the host divides for means)."""
+    d = done.astype(jnp.float32)
+    seg = lambda x: jax.ops.segment_sum((x * d).reshape(-1), groups_tb.reshape(-1), num_segments=num_groups)
+    raw = jax.ops.segment_sum((traj.ep_raw * d[..., None]).reshape(-1, traj.ep_raw.shape[-1]),
+                              groups_tb.reshape(-1), num_segments=num_groups)
+    return {"episodes": seg(jnp.ones_like(d)), "wins": seg(traj.win.astype(jnp.float32)),
+            "draws": seg(traj.draw.astype(jnp.float32)), "return_sum": seg(traj.ep_return),
+            "length_sum": seg(traj.ep_length.astype(jnp.float32)), "raw_return_sum": raw}
+
+
+def make_train(config: TrainConfig, **kwargs) -> Callable:
+    """`train(key) -> (RunnerState, metrics per update)`: the whole run as one pure function."""
+    return make_trainer(config, **kwargs).train
+
+
+def train_seeds(trainer: Trainer, keys, mode: str = "vmap"):
+    """Train one seed per key in one call: `jax.vmap(train)` (mode "vmap", the fast path on
+    accelerators) or `lax.map(train)` (mode "map": the seeds one after another inside one
+    compiled program, for CPUs where the vmapped program is not usable, see tests/train)."""
+    if mode == "vmap":
+        return jax.vmap(trainer.train)(keys)
+    if mode == "map":
+        return jax.lax.map(trainer.train, keys)
+    raise ValueError(f"train_seeds: mode must be 'vmap' or 'map', got {mode!r}")
+
+
+def seed_keys(config: TrainConfig) -> jnp.ndarray:
+    """The PRNG keys of seeds `seed, seed+1, ...` (`num_seeds` of them), for `jax.vmap(train)`."""
+    return jnp.stack([jax.random.PRNGKey(config.seed + s) for s in range(config.num_seeds)])

@@ -1,0 +1,250 @@
+"""The host loop: compiled chunks of PPO updates, then logging, evaluation and checkpoints.
+
+`run(config)` trains `config.num_updates` updates in chunks of `updates_per_chunk` (one compiled
+`lax.scan` each; at most two chunk lengths are ever compiled). After each chunk the host logs the
+chunk's metrics (TensorBoard + console), evaluates when due, and checkpoints the whole
+`RunnerState`. Evaluation draws its keys from the seed and the update count, never from the
+training key, so evaluating (or not) never changes training, and `--resume` continues from the
+latest checkpoint so that an interrupted and resumed run is bit-identical to an uninterrupted one.
+
+Evaluation follows the thesis protocol (section 10.1): `eval_games` games per opponent during
+training and `final_eval_games` at the end, half with the learner as P0 and half as P1, each game
+played to its end (win, loss, or the cycle cap), stochastic sampling unless `eval_deterministic`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrts.env import env as env_lib
+from jaxrts.train import checkpoint as ckpt
+from jaxrts.train import ppo
+from jaxrts.train import rollout as rollout_lib
+from jaxrts.train.config import ConfigError, OpponentGroup, TrainConfig, eval_bots, save_config
+from jaxrts.train.logging import RunLogger, summarize
+
+HISTORY_FILE = "history.json"
+
+
+# ---------------------------------------------------------------------------------------------
+# Evaluation
+
+
+def make_evaluator(trainer: ppo.Trainer, bots: dict, names: tuple[str, ...], num_games: int,
+                   greedy: bool = False):
+    """`evaluate(params, key) -> {bot: {"wins", "draws", "losses", "games"}}` for `num_games`
+    games per bot (half per seat), all bots in one compiled loop that runs until every game has
+    ended once."""
+    if num_games % 2 or num_games <= 0:
+        raise ConfigError(f"evaluation needs an even, positive number of games, got {num_games}")
+    groups, envs = [], []
+    cfg = trainer.batch.env_cfg
+    for name in names:
+        if name not in bots:
+            raise ConfigError(f"eval_bots: {name!r} has no JAX policy (available: {', '.join(sorted(bots))})")
+        policy, init = bots[name]
+        for seat in (0, 1):
+            groups.append(OpponentGroup("bot", name, num_games // 2, seat))
+            envs.append(env_lib.SingleAgentEnv(cfg, opponent=policy, seat=f"p{seat}", opponent_init=init))
+    batch = rollout_lib.EnvBatch(config=trainer.config, groups=tuple(groups), envs=tuple(envs), env_cfg=cfg)
+    env_params = trainer.env_params
+    policy = trainer.policy
+    n_envs = batch.num_envs
+    max_steps = int(env_params.game.max_cycles) + 2
+
+    def evaluate(params, key):
+        k_reset, key = jax.random.split(key)
+        states, obs = batch.reset(k_reset, env_params)
+
+        def cond(c):
+            return (~jnp.all(c[2])) & (c[5] < max_steps)
+
+        def body(c):
+            states, obs, finished, outcome, key, t = c
+            key, k_act, k_env = jax.random.split(key, 3)
+            action, _, _ = policy.act(params, k_act, obs, greedy=greedy)
+            states, obs, out = batch.step(k_env, states, action, env_params)
+            done = out.terminated | out.truncated
+            result = jnp.where(out.winner == out.seat, 1, jnp.where(out.winner < 0, 0, -1)).astype(jnp.int8)
+            outcome = jnp.where(done & ~finished, result, outcome)
+            return states, obs, finished | done, outcome, key, t + 1
+
+        init = (states, obs, jnp.zeros(n_envs, bool), jnp.zeros(n_envs, jnp.int8), key, jnp.int32(0))
+        _, _, finished, outcome, _, _ = jax.lax.while_loop(cond, body, init)
+        return finished, outcome
+
+    evaluate_jit = jax.jit(evaluate)
+    gi = batch.group_index()
+
+    def run_eval(params, key) -> dict:
+        finished, outcome = jax.device_get(evaluate_jit(params, key))
+        if not finished.all():
+            raise RuntimeError(f"evaluation: {int((~finished).sum())} games did not end within {max_steps} steps")
+        out = {}
+        for name in names:
+            sel = np.isin(gi, [i for i, g in enumerate(groups) if g.name == name])
+            o = outcome[sel]
+            out[name] = {"wins": int((o == 1).sum()), "draws": int((o == 0).sum()),
+                         "losses": int((o == -1).sum()), "games": int(sel.sum())}
+        return out
+
+    return run_eval
+
+
+def render_replay(trainer: ppo.Trainer, params, bots: dict, bot: str, path, seat: int = 0, key=None,
+                  greedy: bool = False, fps: float = 10.0) -> dict:
+    """Play one evaluation game (learner on `seat` against `bot`) and write it as a GIF.
+
+    The game runs for the map's cycle cap inside one `lax.scan` recording every pre-step state;
+    the frames are those up to the step that ended the game (the env resets right after it, so
+    the last frame is the board one cycle before the end). Returns the outcome."""
+    from jaxrts.env import render  # noqa: PLC0415
+
+    policy_fn, init = bots[bot]
+    env = env_lib.SingleAgentEnv(trainer.batch.env_cfg, opponent=policy_fn, seat=f"p{seat}", opponent_init=init)
+    env_params = trainer.env_params
+    steps = int(env_params.game.max_cycles) + 1
+    key = jax.random.PRNGKey(0) if key is None else key
+
+    def play(params, key):
+        k0, key = jax.random.split(key)
+        obs, state = env.reset(k0, env_params)
+
+        def step(c, k):
+            obs, state = c
+            k_act, k_env = jax.random.split(k)
+            batched = jax.tree.map(lambda x: x[None], obs)
+            action, _, _ = trainer.policy.act(params, k_act, batched, greedy=greedy)
+            obs2, state2, _, term, trunc, info = env.step(k_env, state, action[0], env_params)
+            return (obs2, state2), (state.game, term | trunc, info["winner"])
+
+        _, (games, done, winner) = jax.lax.scan(step, (obs, state), jax.random.split(key, steps))
+        return games, done, winner
+
+    games, done, winner = jax.device_get(jax.jit(play)(params, key))
+    end = int(np.argmax(done)) if done.any() else steps - 1
+    seq = render.frames(games)[: end + 1]
+    frames = render.save_gif(seq, env_params.game, path, fps=fps)
+    w = int(winner[end]) if done.any() else -1
+    return {"frames": frames, "length": end + 1, "winner": w,
+            "result": "win" if w == seat else ("draw" if w < 0 else "loss")}
+
+
+def win_rates(results: dict) -> dict[str, float]:
+    return {name: r["wins"] / r["games"] for name, r in results.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# The run
+
+
+@dataclasses.dataclass
+class RunResult:
+    run_dir: Path
+    runner: Any
+    history: list[dict]
+    final_eval: dict | None
+    trainer: ppo.Trainer
+
+
+def _eval_key(config: TrainConfig, update: int):
+    # Evaluation keys depend on (seed, update) only: evaluating never touches the training key.
+    return jax.random.fold_in(jax.random.PRNGKey(config.seed ^ 0x5EED), update)
+
+
+def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None = None,
+        stream=sys.stdout, tensorboard: bool = True, max_chunks: int | None = None,
+        final_eval: bool = True) -> RunResult:
+    """Train (or, with `config.resume`, continue) the run `config.run_dir/config.exp_name`.
+
+    `max_chunks` stops after that many chunks (as if interrupted; the checkpoint is written);
+    `final_eval=False` skips the end-of-training evaluation."""
+    if config.num_seeds != 1:
+        raise ConfigError(f"num_seeds={config.num_seeds}: the host loop trains one seed; vmap "
+                          "`ppo.make_train(config)` over `ppo.seed_keys(config)` for several")
+    bots = rollout_lib.registry_bots() if bots is None else bots
+    trainer = ppo.make_trainer(config, policy=policy, bots=bots)
+    run_dir = Path(config.run_dir) / config.exp_name
+    key = jax.random.PRNGKey(config.seed)
+    history: list[dict] = []
+    if config.resume:
+        last = ckpt.latest(run_dir)
+        if last is None:
+            raise ckpt.CheckpointError(f"--resume: no finished checkpoint under {ckpt.checkpoint_dir(run_dir)}")
+        template = jax.eval_shape(trainer.init, key)
+        runner, meta = ckpt.restore(last, template, config)
+        history = list(meta["host"].get("history", []))
+    else:
+        if ckpt.list_checkpoints(run_dir):
+            raise ConfigError(f"run directory {run_dir} already has checkpoints: pass --resume to continue "
+                              "it or choose another exp_name")
+        runner = jax.jit(trainer.init)(key)
+    save_config(config, run_dir)
+    logger = RunLogger(run_dir, config.num_updates * config.batch_size, enabled=tensorboard, stream=stream)
+    group_names = [f"{g.name}" if g.kind == "bot" else "selfplay" for g in trainer.batch.groups]
+    names = eval_bots(config)
+    evaluator = (make_evaluator(trainer, bots, names, config.eval_games, config.eval_deterministic)
+                 if config.eval_interval and config.eval_games else None)
+    chunks: dict[int, Any] = {}
+    update = int(runner.update)
+    done_chunks = 0
+    try:
+        while update < config.num_updates and (max_chunks is None or done_chunks < max_chunks):
+            n = min(config.updates_per_chunk, config.num_updates - update)
+            if n not in chunks:
+                chunks[n] = jax.jit(lambda r, _n=n: trainer.update_chunk(r, _n))
+            t0 = time.time()
+            runner, metrics = chunks[n](runner)
+            metrics = jax.device_get(metrics)
+            elapsed = time.time() - t0
+            update += n
+            done_chunks += 1
+            scalars = summarize(metrics, group_names)
+            if evaluator is not None and (update % config.eval_interval < n or update == config.num_updates):
+                res = evaluator(runner.params, _eval_key(config, update))
+                scalars.update({f"eval/{k}": v for k, v in win_rates(res).items()})
+            step = update * config.batch_size
+            logger.log(step, scalars, sps_steps=n * config.batch_size, elapsed=elapsed)
+            history.append({"update": update, "step": step, **scalars})
+            ckpt.save(run_dir, update, runner, config, host={"history": history})
+            (run_dir / HISTORY_FILE).write_text(json.dumps(history, indent=1))
+        final = None
+        if final_eval and update >= config.num_updates and config.final_eval_games:
+            final_evaluator = make_evaluator(trainer, bots, names, config.final_eval_games, config.eval_deterministic)
+            final = final_evaluator(runner.params, _eval_key(config, -1 & 0x7FFFFFFF))
+            (run_dir / "final_eval.json").write_text(json.dumps(final, indent=1))
+            if stream is not None:
+                stream.write("final evaluation: " + ", ".join(
+                    f"{k} {v['wins']}/{v['games']} won" for k, v in final.items()) + "\n")
+        if config.replay_gif and update >= config.num_updates:
+            replay = render_replay(trainer, runner.params, bots, names[0], config.replay_gif,
+                                   seat=0, key=_eval_key(config, -2 & 0x7FFFFFFF),
+                                   greedy=config.eval_deterministic)
+            if stream is not None:
+                stream.write(f"replay: {config.replay_gif} ({replay['frames']} frames, {replay['result']} "
+                             f"vs {names[0]} in {replay['length']} steps)\n")
+    finally:
+        logger.close()
+    return RunResult(run_dir=run_dir, runner=runner, history=history, final_eval=final, trainer=trainer)
+
+
+def main(argv=None):
+    """`python -m jaxrts.train.trainer --exp-name x --map ... --opponents ...` (see TrainConfig)."""
+    from jaxrts.train.config import parse_cli  # noqa: PLC0415
+
+    config = parse_cli(argv)
+    result = run(config)
+    print(f"run directory: {result.run_dir}")
+
+
+if __name__ == "__main__":
+    main()
