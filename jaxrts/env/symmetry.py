@@ -226,7 +226,11 @@ def flip_cell_mask(values, mode, params: GameParams):
     order)."""
     perm = cell_permutation(mode, params)
     comp = jnp.asarray(MASK_PERM)[jnp.asarray(mode, jnp.int32)]
-    return jnp.take(jnp.take(values, perm, axis=-2), comp, axis=-1)
+    # Permute the 78 entries with the component axis made major: XLA:CPU gathers along the
+    # minor axis element by element but copies whole rows along a major one, which made this
+    # flip about twice as fast inside a batched rollout (measured on basesWorkers16x16A).
+    t = jnp.take(jnp.swapaxes(values, -1, -2), comp, axis=-2)
+    return jnp.take(jnp.swapaxes(t, -1, -2), perm, axis=-2)
 
 
 def _permute_values(values, table, mode):

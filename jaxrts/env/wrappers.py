@@ -41,6 +41,7 @@ from flax import struct
 
 from jaxrts.env import observation as obs_lib
 from jaxrts.env import symmetry as sym
+from jaxrts.env.batching import batch_any
 
 
 # ------------------------------------------------------------------------------------------------
@@ -309,8 +310,9 @@ class SymmetryAugmentation(Wrapper):
     (`symmetry.unflip_action`) before the env issues them, so the game itself never changes.
 
     `info["symmetry_mode"]` is the mode of the step just taken; `info["final_observation"]` is
-    flipped with the ended episode's mode, the returned observation with the new one's. For
-    training only: evaluate unwrapped (the thesis does too)."""
+    flipped with the ended episode's mode where an episode ended (elsewhere it is the returned
+    observation, as the env's), the returned observation with the new episode's. For training
+    only: evaluate unwrapped (the thesis does too)."""
 
     def __init__(self, env, modes: Sequence[int] = (0, 1, 2, 3)):
         super().__init__(env)
@@ -343,11 +345,21 @@ class SymmetryAugmentation(Wrapper):
         engine_action = sym.unflip_action(jnp.asarray(action), state.mode, params.game)
         obs, env_state, reward, terminated, truncated, info = self._env.step(
             k_env, state.env_state, engine_action, params)
-        mode = jnp.where(_done(terminated, truncated), self._draw(k_mode), state.mode)
-        info = dict(info, symmetry_mode=state.mode,
-                    final_observation=self._flip(info["final_observation"], state.mode, params))
-        return (self._flip(obs, mode, params), SymmetryState(env_state=env_state, mode=mode),
-                reward, terminated, truncated, info)
+        done = _done(terminated, truncated)
+        mode = jnp.where(done, self._draw(k_mode), state.mode)
+        flipped = self._flip(obs, mode, params)
+        # The terminal observation only means something where an episode ended; elsewhere it is
+        # the returned observation (the env's convention), already flipped with the same mode.
+        # So the second flip (the masks' gathers are most of this wrapper's cost) only runs on
+        # steps where some game of the batch ended (`batch_any` under `vmap_games`).
+        final = jax.lax.cond(
+            batch_any(done),
+            lambda _: _select(done, self._flip(info["final_observation"], state.mode, params),
+                              flipped),
+            lambda _: flipped, None)
+        info = dict(info, symmetry_mode=state.mode, final_observation=final)
+        return (flipped, SymmetryState(env_state=env_state, mode=mode), reward, terminated,
+                truncated, info)
 
 
 __all__ = ["EpisodeStats", "FrameStack", "FrameStackState", "ReservedPositionObs",
