@@ -9,7 +9,8 @@ maps of one padded size (`jaxrts.env.maps.stack_params` + a vmap over params). T
 
 `step` resets finished games itself; the observation it returns is then the new game's first one
 and `info["final_observation"]` holds the terminal one (the value a truncated episode bootstraps
-from). For speed, batch with `jaxrts.env.batching.vmap_games` rather than a plain `jax.vmap`: the
+from), `info["final_state"]` the game state it was observed on (the post-cycle state, before
+the reset; equal to the new state on steps that end nothing). For speed, batch with `jaxrts.env.batching.vmap_games` rather than a plain `jax.vmap`: the
 results are identical, but the engine's loops then run to the batch's longest instead of
 selecting whole states per iteration.
 
@@ -158,9 +159,10 @@ class SelfPlayEnv:
         done = step_info.terminated | step_info.truncated
         final_obs = self.observe(params, game)
         length = state.episode_length + 1
+        game_end = game
         game, obs = _auto_reset(params, game, final_obs, done, self.observe)
-        info = {"raw_rewards": raw, "final_observation": final_obs, "winner": step_info.winner,
-                "episode_length": length, "step_info": step_info}
+        info = {"raw_rewards": raw, "final_observation": final_obs, "final_state": game_end,
+                "winner": step_info.winner, "episode_length": length, "step_info": step_info}
         new_state = SelfPlayState(game=game, episode_length=jnp.where(done, 0, length))
         return obs, new_state, reward, step_info.terminated, step_info.truncated, info
 
@@ -242,11 +244,13 @@ class SingleAgentEnv:
         final_obs = self.observe(params, game, seat)
         length = state.episode_length + 1
         next_seat = seat if self.seat != "alternate" else jnp.where(done, 1 - seat, seat)
+        game_end = game
         game, obs = _auto_reset(params, game, final_obs, done,
                                 lambda p, g: self.observe(p, g, next_seat))
         opp_state = _select(done, self.opponent_init(params.game), opp_state)
-        info = {"raw_rewards": raw, "final_observation": final_obs, "winner": step_info.winner,
-                "learner_seat": seat, "episode_length": length, "step_info": step_info}
+        info = {"raw_rewards": raw, "final_observation": final_obs, "final_state": game_end,
+                "winner": step_info.winner, "learner_seat": seat, "episode_length": length,
+                "step_info": step_info}
         new_state = SingleAgentState(game=game, learner_seat=next_seat, opponent_state=opp_state,
                                      episode_length=jnp.where(done, 0, length))
         return obs, new_state, reward, step_info.terminated, step_info.truncated, info

@@ -94,9 +94,12 @@ def test_selfplay_shapes_rewards_and_auto_reset(p8):
         # The returned observation is the new game's first; the terminal one is in info.
         for a, b in zip(jax.tree.leaves(at(obs2, t)), jax.tree.leaves(init_obs)):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-        terminal = env.observe(params, game.step(params_game, at(state, t).game,
-                                                 AgentRows(action[t, 0]),
-                                                 AgentRows(action[t, 1]))[0])
+        terminal_state = game.step(params_game, at(state, t).game, AgentRows(action[t, 0]),
+                                   AgentRows(action[t, 1]))[0]
+        terminal = env.observe(params, terminal_state)
+        for a, b in zip(jax.tree.leaves(at(info["final_state"], t)),
+                        jax.tree.leaves(terminal_state)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
         for a, b in zip(jax.tree.leaves(at(info["final_observation"], t)),
                         jax.tree.leaves(terminal)):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
