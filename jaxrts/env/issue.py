@@ -63,6 +63,18 @@ def pending_reservations(params: GameParams, state: GameState):
     return jnp.where(state.busy, pos, -1), per_player
 
 
+def reservation_bitmap_size(params: GameParams) -> int:
+    """A static bound on `rules.reserved_position` values (`[0, W*H + 2W)` with W <= Wp and
+    H <= Hp)."""
+    return (params.padded_height + 2) * params.padded_width
+
+
+def reservation_bitmap(positions, size: int):
+    """`(size,)` bool: True at every reserved position (-1 entries reserve nothing)."""
+    return jnp.zeros((size,), bool).at[jnp.where(positions >= 0, positions, size)].set(
+        True, mode="drop")
+
+
 def stored_act(state: GameState) -> Act:
     """The pending assignment of every slot as an `Act`."""
     return Act(action_type=state.action_type.astype(jnp.int32),
@@ -164,8 +176,16 @@ def issue_agent_players(params: GameParams, state: GameState, players, trace: Is
     pending, pending_cost = pending_reservations(params, state)
     resources = state.player_resources
 
+    # The reservations seen by each phase, as bitmaps over Java's (shifted) positions: the first
+    # player sees the pending ones and its own accepted rows, phantoms included; a later player
+    # the pending ones, the earlier player's *stored* (legal) rows and its own accepted rows.
+    # (Java: one accumulator per player's decode, C8/C11.) One lookup per row instead of a
+    # comparison against every slot.
+    size = reservation_bitmap_size(params)
+    seen_first = reservation_bitmap(pending, size)
+
     def body(carry):
-        state, own_pos, stored_pos, acc_first, acc_later, last = carry
+        state, seen_first, seen_later, acc_first, acc_later, last = carry
         s = jnp.argmin(jnp.where(key > last, key, _BIG))
         k = key[s]
         active = k < _BIG  # False once this game has no idle unit left (batched loops)
@@ -179,28 +199,28 @@ def issue_agent_players(params: GameParams, state: GameState, players, trace: Is
         act = rules.decode_row(row, units.x, units.y)
         pos = rules.reserved_position(params, units.x, units.y, act)
         cost = jnp.where(jnp.arange(2) == player, rules.reserved_cost(params, act), 0)
-        # A player's own slots hold its accepted rows (phantoms included), the other slots what
-        # is stored; both start as the pending reservations.
-        seen = jnp.where(owner == player, own_pos, stored_pos)
+        at_pos = jnp.clip(pos, 0, size - 1)
+        taken = (pos >= 0) & jnp.where(phase == 0, seen_first[at_pos], seen_later[at_pos])
         acc = jnp.where(phase == 0, acc_first, acc_later)
-        ok = (~jnp.any((pos >= 0) & (seen == pos))
-              & cost_consistent(cost, acc, resources)) & active
+        ok = ~taken & cost_consistent(cost, acc, resources) & active
         legal = rules.is_legal_units(params, state, units, act)
         duration = rules.eta(params, units.unit_type, act)
         final = rules.select_act(legal, act, rules.none_act(duration, act))
         state = _store(params, state, s, final, state.next_seq + k, ok, duration)
-        at = jnp.where(ok, s, n)
-        own_pos = own_pos.at[at].set(pos, mode="drop")
-        stored_pos = stored_pos.at[at].set(jnp.where(legal, pos, -1), mode="drop")
+        reserve = ok & (pos >= 0)
+        seen_first = seen_first.at[jnp.where(reserve & (phase == 0), pos, size)].set(
+            True, mode="drop")
+        seen_later = seen_later.at[jnp.where(reserve & ((phase > 0) | legal), pos, size)].set(
+            True, mode="drop")
         added = jnp.where(ok, cost, 0)
         acc_first = acc_first + jnp.where(phase == 0, added, 0)
         acc_later = acc_later + jnp.where(phase == 0, jnp.where(legal, added, 0), added)
-        return state, own_pos, stored_pos, acc_first, acc_later, jnp.where(active, k, last)
+        return state, seen_first, seen_later, acc_first, acc_later, jnp.where(active, k, last)
 
     count = batch_max(sum(jnp.sum(mask) for mask in idle))
     state = jax.lax.fori_loop(
         0, count, lambda i, c: body(c),
-        (state, pending, pending, pending_cost, pending_cost, jnp.int32(-1)))[0]
+        (state, seen_first, seen_first, pending_cost, pending_cost, jnp.int32(-1)))[0]
     # The reward trace, read off the stored assignments rather than written in the loop (fewer
     # scatters per unit): an idle unit either got its validated row stored now, or was dropped
     # (NONE(1), not stored). Only validity makes a stored NONE last longer than the agent's
