@@ -28,7 +28,8 @@ def _leaves(tree):
 def test_resumed_run_is_bit_identical(tmp_path):
     cfg = RUN.replace(run_dir=str(tmp_path))
     out = io.StringIO()
-    full = T.run(cfg.replace(exp_name="full"), bots=BOTS, stream=out)
+    gif = tmp_path / "replay.gif"
+    full = T.run(cfg.replace(exp_name="full", replay_gif=str(gif)), bots=BOTS, stream=out)
     assert int(full.runner.update) == 3 and len(full.history) == 3
     cut = T.run(cfg.replace(exp_name="cut"), bots=BOTS, stream=None, max_chunks=1)
     assert int(cut.runner.update) == 1 and cut.final_eval is None
@@ -45,7 +46,8 @@ def test_resumed_run_is_bit_identical(tmp_path):
         T.run(cfg.replace(exp_name="cut", resume=True, learning_rate=1e-3), bots=BOTS, stream=None)
 
     run_dir = tmp_path / "full"
-    assert load_config(run_dir) == cfg.replace(exp_name="full")
+    assert load_config(run_dir) == cfg.replace(exp_name="full", replay_gif=str(gif))
+    assert gif.stat().st_size > 0 and "replay:" in out.getvalue()
     assert list((run_dir / "tb").glob("events.out.tfevents.*"))
     hist = json.loads((run_dir / T.HISTORY_FILE).read_text())
     assert [h["update"] for h in hist] == [1, 2, 3] and "eval/passiveAI" in hist[1]
