@@ -610,7 +610,7 @@ def java_game(bot0, bot1, map_path, cap, seed):
     J.Unit.next_ID = 0
     utt = J.UnitTypeTable()
     gs = J.GameState(J.PhysicalGameState.load(str(oracle.resolve_java_map(map_path)), utt), utt)
-    b0, b1 = oracle.make_bot(bot0, utt), oracle.make_bot(bot1, utt)
+    b0, b1 = _java_bot(bot0, utt), _java_bot(bot1, utt)
     while not gs.gameover() and gs.getTime() < cap:
         pa0 = b0.getAction(0, gs)
         pa1 = b1.getAction(1, gs)
@@ -620,11 +620,21 @@ def java_game(bot0, bot1, map_path, cap, seed):
     return int(gs.winner())
 
 
+def _java_bot(name, utt):
+    """A fresh Java bot: by the oracle's name, else by its fully qualified class (built with the
+    UTT; e.g. WorkerRushPlusPlus, which the oracle's list lacks)."""
+    from jaxrts.validation import oracle
+
+    if "." not in name:
+        return oracle.make_bot(name, utt)
+    return oracle.java_classes().jpype.JClass(name)(utt)
+
+
 def java_wins(map_path, bot, games_per_side, cap=None, seed=0):
     from jaxrts.agents import registry
 
     cap = int(load_map(map_path).max_cycles) if cap is None else cap
-    java_name = registry.get_bot(bot).java_class.rsplit(".", 1)[-1]
+    java_name = registry.get_bot(bot).java_class
     wins = draws = 0
     for seat in (0, 1):
         for g in range(games_per_side):
