@@ -100,6 +100,7 @@ BOTS = {
     "LightDefense": ("ai.abstraction.LightDefense", True),
     "HeavyDefense": ("ai.abstraction.HeavyDefense", True),
     "RangedDefense": ("ai.abstraction.RangedDefense", True),
+    "WorkerRushPlusPlus": ("ai.abstraction.WorkerRushPlusPlus", True),
     "POWorkerRush": ("ai.abstraction.partialobservability.POWorkerRush", True),
     "POLightRush": ("ai.abstraction.partialobservability.POLightRush", True),
     "POHeavyRush": ("ai.abstraction.partialobservability.POHeavyRush", True),
