@@ -14,7 +14,7 @@ plus its own fields; attributes it does not have are read from the inner state, 
 - `StatsRecorder(env, gamma)`: per-component raw and discounted sums of `info["raw_rewards"]`,
   the weighted and discounted returns, the length and the outcome of each episode, reported in
   `info["episode"]` (with `info["episode_done"]`) at the step that ends it.
-- `FrameStack(env, k)`: the last `k` observation planes on the channel axis (oldest first),
+- `FrameStack(env, k)`: the last `k` observation planes on the channel axis (newest first),
   refilled with the new episode's first planes at every reset; masks are not stacked.
 - `ReservedPositionObs(env)`: one more channel flagging the cells reserved by pending MOVE and
   PRODUCE assignments of either player (`observation.reserved_cells`, what filtered masks remove).
@@ -197,12 +197,13 @@ class StatsRecorder(Wrapper):
 @struct.dataclass
 class FrameStackState(_ForwardState):
     env_state: Any
-    frames: jnp.ndarray  # (..., Hp, Wp, k*C): the last k planes, oldest first
+    frames: jnp.ndarray  # (..., Hp, Wp, k*C): the last k planes, newest first
 
 
 class FrameStack(Wrapper):
-    """The last `k` observation planes stacked on the channel axis, `(..., Hp, Wp, k*C)`, oldest
-    first (thesis §7.6). At reset and at every auto-reset the stack is filled with the new
+    """The last `k` observation planes stacked on the channel axis, `(..., Hp, Wp, k*C)`, newest
+    first (thesis §7.6), so the current frame keeps the unstacked channel indices (the entity
+    networks read their unit planes there). At reset and at every auto-reset the stack is filled with the new
     episode's first planes; `info["final_observation"]` gets the ended episode's last `k` planes.
     Masks are not stacked: they depend on the current state only."""
 
@@ -215,7 +216,7 @@ class FrameStack(Wrapper):
     @property
     def obs_channel_names(self) -> tuple[str, ...]:
         inner = channel_names_of(self._env)
-        return tuple(f"t-{self.k - 1 - i}/{name}" for i in range(self.k) for name in inner)
+        return tuple(f"t-{i}/{name}" for i in range(self.k) for name in inner)
 
     def _fill(self, planes):
         return jnp.concatenate([planes] * self.k, axis=-1)
@@ -229,11 +230,11 @@ class FrameStack(Wrapper):
         obs, env_state, reward, terminated, truncated, info = self._env.step(
             key, state.env_state, action, params)
         c = obs.planes.shape[-1]
-        older = state.frames[..., c:]
+        older = state.frames[..., :(self.k - 1) * c]
         final = info["final_observation"]
-        final_frames = jnp.concatenate([older, final.planes], axis=-1)
+        final_frames = jnp.concatenate([final.planes, older], axis=-1)
         frames = jnp.where(_done(terminated, truncated), self._fill(obs.planes),
-                           jnp.concatenate([older, obs.planes], axis=-1))
+                           jnp.concatenate([obs.planes, older], axis=-1))
         info = dict(info, final_observation=final.replace(planes=final_frames))
         return (obs.replace(planes=frames), FrameStackState(env_state=env_state, frames=frames),
                 reward, terminated, truncated, info)

@@ -41,12 +41,14 @@ def unit_channels_for(encoding: str) -> tuple[int, ...]:
 
 
 def default_unit_channels(num_channels: int) -> tuple[int, ...]:
-    """Guess the encoding from the channel count `k * base + extra`: base 73 (extended) or 27
-    (standard), `k` stacked frames (1-4, or 1-8 for standard) and up to 3 extra planes
-    (terrain, reserved-cell). A count that fits neither is an error: pass `unit_channels`."""
+    """Guess the encoding from the channel count `k * (base + e) + extra`: base 73 (extended) or
+    27 (standard), `k` stacked frames (1-4, or 1-8 for standard; newest first, as
+    `wrappers.FrameStack` stacks them) of the base planes plus `e` <= 2 per-frame planes (the
+    terrain pair), and up to 3 extra planes after the stack (reserved cell). A count that fits neither is an error: pass `unit_channels`."""
     for base, stacks, encoding in ((EXTENDED_CHANNELS, range(1, 5), "extended"),
                                    (STANDARD_CHANNELS, range(1, 9), "standard")):
-        if any(0 <= num_channels - k * base <= 3 for k in stacks):
+        # k frames of (base + per-frame extras, e.g. the terrain pair), then trailing extras.
+        if any(0 <= num_channels - k * (base + e) <= 3 for k in stacks for e in range(3)):
             return unit_channels_for(encoding)
     raise ValueError(f"observation has {num_channels} channels, which is neither the standard "
                      f"({STANDARD_CHANNELS}) nor the extended ({EXTENDED_CHANNELS}) encoding "

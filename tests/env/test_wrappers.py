@@ -193,7 +193,7 @@ def test_full_stack_selfplay_extended_batched():
     names = env.obs_channel_names
     c = obs_lib.num_channels("extended")
     assert len(names) == k * c + 1 and names[-1] == obs_lib.RESERVED_CHANNEL
-    assert names[0] == "t-1/hp" and names[c] == "t-0/hp"
+    assert names[0] == "t-0/hp" and names[c] == "t-1/hp"  # newest first
     assert len(sym.direction_groups(names)) == 5 * k
     maps = [load_map(MAP8), load_map(DUEL, pad_to=(8, 8))]
     sizes = [(8, 8), (7, 7)]
@@ -243,7 +243,7 @@ def test_full_stack_selfplay_extended_batched():
         view, final_view = out["view"], out["final_view"]
 
         def expected(frames, reserved, mode):
-            """Flipped [frames..., reserved] (frames: plane arrays, oldest first)."""
+            """Flipped [frames..., reserved] (frames: plane arrays, newest first)."""
             res = np.broadcast_to(reserved.reshape(1, 8, 8, 1), (2, 8, 8, 1))
             planes = np.concatenate(list(frames) + [res.astype(np.float32)], axis=-1)
             return np_flip(planes, mode, w, h, sym.obs_channel_permutation(mode, names))
@@ -256,7 +256,7 @@ def test_full_stack_selfplay_extended_batched():
             m = int(out["mode"][t])
             first = t == 0 or t - 1 in done  # the stack was refilled at this reset
             now = view[0].planes[t]
-            frames = [now] * k if first else [view[0].planes[t - 1], now]
+            frames = [now] * k if first else [now, view[0].planes[t - 1]]
             np.testing.assert_array_equal(out["obs"].planes[t],
                                           expected(frames, view[1][t], m), err_msg=f"{i} {t}")
             np.testing.assert_array_equal(out["obs"].action_mask[t], mask_of(at(view[0], t), m))
@@ -265,7 +265,7 @@ def test_full_stack_selfplay_extended_batched():
                 np_flip(view[0].source_mask[t].reshape(2, 8, 8, 1), m, w, h).reshape(2, 64))
             # The terminal observation: the ended episode's last frames, the terminal state's
             # reservations, flipped with that episode's mode (equal to the next view if not done).
-            final = [now, final_view[0].planes[t]]
+            final = [final_view[0].planes[t], now]
             np.testing.assert_array_equal(out["final_obs"].planes[t],
                                           expected(final, final_view[1][t], m))
             np.testing.assert_array_equal(out["final_obs"].action_mask[t],
@@ -293,7 +293,7 @@ def test_frame_stack_reset_fills_and_names():
     for i in range(3):
         np.testing.assert_array_equal(obs.planes[..., i * c:(i + 1) * c], inner.planes)
     np.testing.assert_array_equal(obs.action_mask, inner.action_mask)  # masks not stacked
-    assert env.obs_channel_names[:2] == ("t-2/hp_0", "t-2/hp_1")
+    assert env.obs_channel_names[:2] == ("t-0/hp_0", "t-0/hp_1")
 
 
 def test_bad_configurations_are_named():

@@ -63,6 +63,9 @@ def test_layout_guess_from_channel_count():
     assert layout.default_unit_channels(27) == layout.STANDARD_UNIT_CHANNELS
     assert layout.default_unit_channels(29) == layout.STANDARD_UNIT_CHANNELS
     assert layout.default_unit_channels(4 * 27) == layout.STANDARD_UNIT_CHANNELS
+    # FrameStack(4) of the standard encoding with its terrain pair, then the reserved channel.
+    assert layout.default_unit_channels(4 * 29) == layout.STANDARD_UNIT_CHANNELS
+    assert layout.default_unit_channels(4 * 29 + 1) == layout.STANDARD_UNIT_CHANNELS
     assert layout.default_unit_channels(73) == layout.EXTENDED_UNIT_CHANNELS
     assert layout.default_unit_channels(4 * 73 + 1) == layout.EXTENDED_UNIT_CHANNELS
     with pytest.raises(ValueError, match="50 channels"):
