@@ -2,7 +2,7 @@
 
 The compilation cache lives in `$JAXRTS_CACHE/jax` when `JAXRTS_CACHE` is set, else in the
 repository's (gitignored) `.jax_cache/`, so that the jitted step of each map is compiled once
-across test runs, not once per run.
+across test runs, not once per run, and across the parallel test processes of `pytest -n 2`.
 """
 
 from __future__ import annotations
@@ -28,6 +28,9 @@ def pytest_configure(config):
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    # A size limit turns on the cache's LRU eviction and, with it, the file lock that lets the
+    # test processes of `pytest -n 2` read and write the cache at the same time.
+    jax.config.update("jax_compilation_cache_max_size", 8 * 2**30)
 
 
 @pytest.fixture(scope="session")

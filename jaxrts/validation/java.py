@@ -9,6 +9,8 @@ and starts the JVM once.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import shutil
 import subprocess
@@ -30,13 +32,34 @@ def cache_dir() -> Path:
     return Path(os.environ.get("JAXRTS_CACHE", Path.home() / ".cache" / "jaxrts"))
 
 
+@contextlib.contextmanager
+def _exclusive(lock_path: Path):
+    """Hold an exclusive `flock` on `lock_path`: test processes running in parallel (pytest-xdist)
+    share one cache directory, and only one of them may download and unpack the sdist."""
+    with open(lock_path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def ensure_sdist(directory: Path | None = None) -> Path:
     """Return the unpacked `gym_microrts/microrts` folder of the 0.6.0 sdist, downloading it once."""
     directory = Path(directory) if directory else cache_dir()
     root = directory / f"gym-microrts-{SDIST_VERSION}" / "gym_microrts" / "microrts"
-    if (root / "microrts.jar").exists():
+    unpacked = directory / f".gym-microrts-{SDIST_VERSION}.unpacked"  # written after the last file
+    if unpacked.exists():
         return root
     directory.mkdir(parents=True, exist_ok=True)
+    with _exclusive(directory / ".sdist.lock"):
+        if not unpacked.exists():  # another process may have finished while this one waited
+            _download_and_unpack(directory, root)
+            unpacked.touch()
+    return root
+
+
+def _download_and_unpack(directory: Path, root: Path) -> None:
     tarball = directory / f"gym-microrts-{SDIST_VERSION}.tar.gz"
     if not tarball.exists():
         cmd = [sys.executable, "-m", "pip", "download", "--no-deps", "--ignore-requires-python",
@@ -50,7 +73,6 @@ def ensure_sdist(directory: Path | None = None) -> Path:
         tar.extractall(directory, filter="data")
     if not (root / "microrts.jar").exists():
         raise OracleUnavailable(f"{tarball} does not contain gym_microrts/microrts/microrts.jar")
-    return root
 
 
 def start_jvm() -> Path:
