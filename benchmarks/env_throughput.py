@@ -14,8 +14,9 @@ JAX side (`--jax-envs`, `--jax-capacity`): one jitted function runs a `lax.scan`
 (T = min(`--steps`, max(`--jax-min-steps`, `--jax-work` // num_envs))) over
 `batching.vmap_games(game.step_and_reset)` of `num_envs` games (a `jax.vmap` with the engine's
 named games axis, so its while loops run to the batch maximum without per-iteration carry
-selects), drawing both players' rows inside the jit (one `jax.random.bits` uint32 per cell,
-decoded in mixed radix by `sampling.rows_from_bits`). Each slot capacity is its own setting:
+selects), drawing both players' rows inside the jit (one uint32 per cell, from the counter
+hash `sampling.hash_bits` or, in the `-threefry` variant, `jax.random.bits`; decoded in mixed
+radix by `sampling.rows_from_bits` into int8 rows). Each slot capacity is its own setting:
 `cells` (`load_map(..., max_units=None)`, one slot per cell) and `economic`
 (`max_units="economic"`, `maps.economic_capacity`: 118 instead of 256 slots on
 basesWorkers16x16A, 56 instead of 64 on basesWorkers8x8A; exact whenever no player's resources
@@ -69,8 +70,12 @@ DEFAULT_MAPS = ("maps/8x8/basesWorkers8x8A.xml", "maps/16x16/basesWorkers16x16A.
 DEFAULT_JAX_ENVS = (1, 64, 256, 1024, 4096)
 DEFAULT_JAVA_ENVS = (1, 16, 64, 256)
 MAX_STEPS = 2000  # gym's max_steps; the JAX games get the same cycle limit
-# Slot-table capacities (`load_map`'s `max_units`) a JAX setting can run with.
-CAPACITIES = {"cells": None, "economic": "economic"}
+# The JAX settings' variants: the slot table's capacity (`load_map`'s `max_units`) and the
+# generator of the random rows (`hash`: `sampling.hash_bits`, a counter hash, the counterpart of
+# the numpy PCG64 stream the Java rows come from; `threefry`: `jax.random.bits`, Threefry-2x32,
+# which costs more than the engine's step itself on CPU).
+CAPACITIES = {"cells": (None, "hash"), "economic": ("economic", "hash"),
+              "economic-threefry": ("economic", "threefry")}
 
 
 # --------------------------------------------------------------------------------------------
@@ -136,10 +141,11 @@ def jax_worker(map_path: str, num_envs: int, steps: int, repeats: int, seed: int
     from jaxrts.env import game
     from jaxrts.env.batching import vmap_games
     from jaxrts.env.maps import load_map
-    from jaxrts.env.sampling import rows_from_bits
+    from jaxrts.env.sampling import hash_bits, rows_from_bits
     from jaxrts.env.state import AgentRows
 
-    params = load_map(map_path, max_cycles=MAX_STEPS, max_units=CAPACITIES[capacity])
+    max_units, rng = CAPACITIES[capacity]
+    params = load_map(map_path, max_cycles=MAX_STEPS, max_units=max_units)
     cells = params.padded_height * params.padded_width
     dev = jax.devices()[0]
     step = vmap_games(game.step_and_reset, in_axes=(None, 0, 0, 0))
@@ -149,7 +155,11 @@ def jax_worker(map_path: str, num_envs: int, steps: int, repeats: int, seed: int
         def body(carry, _):
             states, key, counts = carry
             key, sub = jax.random.split(key)
-            rows = rows_from_bits(jax.random.bits(sub, (2, num_envs, cells), jnp.uint32))
+            if rng == "hash":
+                bits = hash_bits(jax.random.bits(sub, (), jnp.uint32), (2, num_envs, cells))
+            else:
+                bits = jax.random.bits(sub, (2, num_envs, cells), jnp.uint32)
+            rows = rows_from_bits(bits)
             states, info = step(params, states, AgentRows(rows[0]), AgentRows(rows[1]))
             # Games ended, ended by game over, produces that found no free slot (game-cycles).
             counts = counts + jnp.stack([
@@ -627,8 +637,10 @@ def write_report(path: Path, header: dict, jax_recs, jax_phase, java_recs, java_
         "vmap_games`: a `jax.vmap` with the engine's named games axis, over which the engine's "
         "while loops take their trip count, so every game's loops run to the batch's largest "
         "count, masked, without the per-iteration carry selects of a plain `vmap`), both "
-        "players' rows drawn inside the jit (one `jax.random.bits` uint32 per cell, decoded in "
-        "mixed radix by `jaxrts.env.sampling.rows_from_bits`). steps/s = num_envs x T "
+        "players' rows drawn inside the jit (one uint32 per cell, decoded in mixed radix by "
+        "`jaxrts.env.sampling.rows_from_bits` into int8 rows; the uint32s come from "
+        "`sampling.hash_bits`, a counter hash seeded by one `jax.random.bits` per step, except "
+        "in the `-threefry` variant, which draws every one with `jax.random.bits`). steps/s = num_envs x T "
         "/ median wall time of the timed warm calls (after one untimed call; at least "
         "`--jax-repeats` calls and at least `--jax-min-time` seconds of them). It advances the "
         "game state only: no observation, action mask or reward is computed (the `StepInfo` "
@@ -644,7 +656,9 @@ def write_report(path: Path, header: dict, jax_recs, jax_phase, java_recs, java_
         "player's pending produce costs within its resources) and for cost-checking bots. A "
         "produce that finds no free slot would raise `StepInfo.slot_overflow` and create "
         "nothing; the details tables sum it over every cycle a row ran (untimed call "
-        "included), and it must be 0.")
+        "included), and it must be 0. `economic-threefry`: the economic table with the rows' "
+        "bits drawn by Threefry-2x32 (`jax.random.bits`), which on CPU costs more than the "
+        "engine's step; the Java rows come from numpy's PCG64, the counterpart of the hash.")
     if java_recs:
         add("- **Java `JNIGridnetVecClient`**: the loop of gym's `MicroRTSGridModeVecEnv`: "
             "`getMasks(0)` converted to numpy, the rows of the cells whose source-unit mask is 1 "
@@ -898,7 +912,9 @@ def main(argv=None) -> int:
     p.add_argument("--jax-capacity", default=",".join(CAPACITIES),
                    help="JAX: comma-separated slot capacities, each run as its own setting: "
                    "cells (load_map(..., max_units=None), one slot per cell), economic "
-                   "(max_units='economic', maps.economic_capacity) (default %(default)s)")
+                   "(max_units='economic', maps.economic_capacity), economic-threefry (the "
+                   "economic table, rows' bits from jax.random.bits instead of the counter "
+                   "hash sampling.hash_bits) (default %(default)s)")
     p.add_argument("--jax-repeats", type=int, default=3,
                    help="JAX: timed warm calls per setting (after one untimed call)")
     p.add_argument("--jax-min-time", type=float, default=1.0,

@@ -172,7 +172,6 @@ def issue_agent_players(params: GameParams, state: GameState, players, trace: Is
     for i, mask in enumerate(idle):
         key = jnp.where(mask, cell + i * cells, key)
     first = players[0][0]
-    rows = jnp.stack([r.rows for _, r in players])
     pending, pending_cost = pending_reservations(params, state)
     resources = state.player_resources
 
@@ -195,7 +194,10 @@ def issue_agent_players(params: GameParams, state: GameState, players, trace: Is
         units = rules.Units(unit_type=state.unit_type[s].astype(jnp.int32), owner=player,
                             x=c % params.padded_width, y=c // params.padded_width,
                             resources=state.resources[s])
-        row = rows[jnp.clip(phase, 0, len(players) - 1), c]
+        # One gather per player's rows rather than a stacked copy of every player's rows.
+        row = players[0][1].rows[c]
+        for i, (_, r) in enumerate(players[1:], start=1):
+            row = jnp.where(phase == i, r.rows[c], row)
         act = rules.decode_row(row, units.x, units.y)
         pos = rules.reserved_position(params, units.x, units.y, act)
         cost = jnp.where(jnp.arange(2) == player, rules.reserved_cost(params, act), 0)

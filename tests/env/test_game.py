@@ -167,8 +167,35 @@ def test_out_of_range_rows_do_not_crash_inside_jit(p8):
 
 def test_uniform_rows_cover_the_ranges():
     r = np.asarray(rows_from_bits(jax.random.bits(jax.random.PRNGKey(0), (20000,), jnp.uint32)))
+    assert r.dtype == np.int8
     assert r.min() == 0 and list(r.max(axis=0)) == [5, 3, 3, 3, 3, 6, 48]
     assert uniform_rows(jax.random.PRNGKey(1), 64).rows.shape == (64, 7)
+
+
+def test_int8_rows_play_the_same_game_as_int32_rows(p8):
+    rows = [rows_from_bits(jax.random.bits(jax.random.PRNGKey(i), (64,), jnp.uint32))
+            for i in range(2)]
+    step = jax.jit(game.step)
+    narrow = step(p8, game.init(p8), AgentRows(rows[0]), AgentRows(rows[1]))
+    wide = step(p8, game.init(p8), AgentRows(rows[0].astype(jnp.int32)),
+                AgentRows(rows[1].astype(jnp.int32)))
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(narrow),
+                                                   jax.tree.leaves(wide)))
+
+
+def test_hash_bits_are_uniform_distinct_and_seeded():
+    from jaxrts.env.sampling import hash_bits
+
+    n = 1 << 16
+    a = np.asarray(hash_bits(jnp.uint32(7), (n,)))
+    assert a.dtype == np.uint32 and len(np.unique(a)) == n  # a bijection of the counters
+    bit_freq = ((a[:, None] >> np.arange(32)) & 1).mean(axis=0)
+    assert np.all(np.abs(bit_freq - 0.5) < 0.01)  # 0.01 = 5 standard deviations
+    assert np.array_equal(a, np.asarray(hash_bits(7, (n,))))
+    b = np.asarray(hash_bits(jnp.uint32(8), (n,)))
+    assert np.mean(a == b) < 1e-3 and abs(np.corrcoef(a, b)[0, 1]) < 0.02
+    counts = np.bincount(np.asarray(rows_from_bits(hash_bits(3, (n,))))[:, 6], minlength=49)
+    assert counts.min() > 0.8 * n / 49 and counts.max() < 1.2 * n / 49
 
 
 def test_quick_start_main(tmp_path, capsys):
