@@ -49,3 +49,29 @@ def java():
         pytest.skip(f"Java oracle unavailable: {e}")
     oracle.silence_java_output(stdout=True, stderr=False)
     return J
+
+
+# The costliest test files first (seconds in a `-n 2` run on 2 cores, 2026-12-15): with
+# `--dist loadfile` pytest-xdist hands whole files to its processes in collection order, so
+# starting with the long ones keeps both processes busy to the end instead of leaving one long
+# file running alone. Files not listed keep their order after these.
+_COSTLIEST_FIRST = (
+    "tests/agents/test_bot_parity.py",  # 700 s
+    "tests/train/test_trainer.py",  # 390 s
+    "tests/nets/test_shapes.py",  # 300 s
+    "tests/train/test_ppo.py",  # 240 s
+    "tests/env/test_gym_bridge.py",  # 240 s
+    "tests/env/test_masks.py",  # 220 s
+    "tests/env/test_game.py",  # 180 s
+    "tests/env/test_differential.py",  # 175 s
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(_COSTLIEST_FIRST)}
+
+    def key(item):
+        rel = Path(str(item.fspath)).resolve().relative_to(REPO_ROOT).as_posix()
+        return rank.get(rel, len(rank))
+
+    items.sort(key=key)  # stable: each file's own order is kept
