@@ -1,7 +1,7 @@
 """Session-wide test set-up: JAX's persistent compilation cache and the Java oracle fixture.
 
-The compilation cache lives in `$JAXRTS_CACHE/jax` when `JAXRTS_CACHE` is set, else in the
-repository's (gitignored) `.jax_cache/`, so that the jitted step of each map is compiled once
+The compilation cache lives in `$JAXRTS_CACHE/jax/lru` when `JAXRTS_CACHE` is set, else in the
+repository's (gitignored) `.jax_cache/lru`, so that the jitted step of each map is compiled once
 across test runs, not once per run, and across the parallel test processes of `pytest -n 2`.
 """
 
@@ -17,7 +17,10 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 
 def jax_cache_dir() -> Path:
     base = os.environ.get("JAXRTS_CACHE")
-    return Path(base) / "jax" if base else REPO_ROOT / ".jax_cache"
+    # `lru/`: entries written with the size limit below carry the access-time files its eviction
+    # reads; a cache written without them (older checkouts used the parent folder) would make
+    # every write fail with a warning.
+    return (Path(base) / "jax" if base else REPO_ROOT / ".jax_cache") / "lru"
 
 
 def pytest_configure(config):
