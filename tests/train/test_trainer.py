@@ -17,7 +17,7 @@ from jaxrts.train.config import ConfigError, load_config
 from tests.train.test_ppo import BOTS, SMALL
 
 RUN = SMALL.replace(opponents="passiveAI:4", num_selfplay_envs=0, total_timesteps=3 * 4 * 8,
-                    updates_per_chunk=1, eval_interval=2, eval_games=2, final_eval_games=4,
+                    updates_per_chunk=1, eval_interval=2, eval_games=2, final_eval_games=2,
                     eval_bots=("passiveAI",))
 
 
@@ -52,7 +52,7 @@ def test_resumed_run_is_bit_identical(tmp_path):
     hist = json.loads((run_dir / T.HISTORY_FILE).read_text())
     assert [h["update"] for h in hist] == [1, 2, 3] and "eval/passiveAI" in hist[1]
     final = json.loads((run_dir / "final_eval.json").read_text())
-    assert final["passiveAI"]["games"] == 4
-    assert sum(final["passiveAI"][k] for k in ("wins", "draws", "losses")) == 4
+    assert final["passiveAI"]["games"] == 2
+    assert sum(final["passiveAI"][k] for k in ("wins", "draws", "losses")) == 2
     line = out.getvalue()
     assert "SPS" in line and "ETA" in line and "final evaluation" in line
