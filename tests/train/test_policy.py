@@ -1,20 +1,22 @@
 """Trained checkpoints as policies and tournament agents (`jaxrts.train.policy`).
 
-One tiny run (test_trainer's settings: 8x8 map, an 8-channel U-Net, 4 envs x 8 steps, two
-updates, with the reserved-cell channel and filtered masks on so that an agent observing with
-the default env config would be caught) is trained once for the module. Then:
+One tiny run (test_trainer's settings: 8x8 map, an 8-channel U-Net, 4 envs x 8 steps against
+PassiveAI, two updates) is trained once for the module. Then:
 - `load_policy` gives back the trained parameters bit for bit, from the run directory (newest
   checkpoint) and from an older checkpoint directory; the agent observes, masks and samples as
-  the training rollout does, on both seats;
+  the training rollout does, on both seats, whatever the key's form;
+- two checkpoints of one architecture share one program (one compile in the tournament);
 - the checkpoint plays the JAX tournament against WorkerRush on basesWorkers8x8A on both seats,
-  and the CSV and the reports are written;
-- greedy play repeats exactly, whatever the seed; sampling differs across seeds and repeats with
-  the same seed;
+  and the CSV and the reports are written; greedy games repeat exactly whatever their key,
+  sampled games differ between keys;
 - corrupt, truncated and incompatible checkpoints, and config.json files that do not describe the
-  run, are refused with a message naming the file and the field;
+  run, are refused with a message naming the file and the field; the observation options come
+  from the config (a reserved-cell channel the arrays were not trained with is refused);
 - (Java oracle) the checkpoint plays Java WorkerRush in the Java engine through `java_mode`.
-"""
 
+The run uses the standard observation: the filtered masks and the reserved-cell channel double
+the tournament's compile time on CPU, and the config-editing test covers that they are read.
+"""
 from __future__ import annotations
 
 import csv
@@ -36,8 +38,7 @@ STEM = "basesWorkers8x8A"
 CYCLES = 80
 
 RUN = SMALL.replace(opponents="passiveAI:4", num_selfplay_envs=0, total_timesteps=2 * 4 * 8,
-                    updates_per_chunk=1, eval_interval=0, final_eval_games=0,
-                    filtered_masks=True, reserved_obs=True)
+                    updates_per_chunk=1, eval_interval=0, final_eval_games=0)
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +57,7 @@ def _leaves(tree):
 def test_load_policy_round_trips_params_and_observes_as_training(run):
     lp = P.load_policy(run.run_dir)
     assert lp.update == 2 and lp.checkpoint == ck.latest(run.run_dir)
-    assert lp.obs_shape == (8, 8, 30)  # 27 one-hot + 2 terrain + the reserved-cell channel
+    assert lp.obs_shape == (8, 8, 29)  # 27 one-hot planes + 2 terrain planes
     saved, loaded = jax.tree.leaves(run.runner.params), jax.tree.leaves(lp.params)
     assert jax.tree.structure(run.runner.params) == jax.tree.structure(lp.params)
     for a, b in zip(saved, loaded):
@@ -68,7 +69,7 @@ def test_load_policy_round_trips_params_and_observes_as_training(run):
     assert lp1.update == 1 and lp1.run_dir == run.run_dir
     assert any(not np.array_equal(a, b) for a, b in zip(_leaves(lp1.params), _leaves(lp.params)))
 
-    # On the training rollout's last game states (4 envs, units busy, cells reserved) the agent
+    # On the training rollout's last game states (4 envs, some units busy) the agent
     # sees what the learner saw on each seat, and acts as the rollout's policy does with the
     # same key, greedy or sampling.
     trainer = run.trainer
@@ -102,7 +103,7 @@ def test_load_policy_round_trips_params_and_observes_as_training(run):
             continue
         for a, b in zip(jax.tree.leaves(pair[0]), jax.tree.leaves(pair[1])):
             np.testing.assert_array_equal(a, b, err_msg=name)
-    assert out["obs0"][0].planes.shape == (4, 8, 8, 30)
+    assert out["obs0"][0].planes.shape == (4, 8, 8, 29)
     assert not np.array_equal(out["obs0"][0].planes, out["obs1"][0].planes)
     assert not np.array_equal(out["sample_other_key"], out["typed"][0])
 
@@ -223,6 +224,15 @@ def _edit_config(run_dir, **changes):
     path.write_text(json.dumps(doc))
 
 
+def _edit_both(run_dir, **changes):
+    """Change the run's config.json and its newest checkpoint's saved config alike."""
+    _edit_config(run_dir, **changes)
+    meta = ck.latest(run_dir) / ck.META_FILE
+    doc = json.loads(meta.read_text())
+    doc["config"].update(changes)
+    meta.write_text(json.dumps(doc))
+
+
 def test_incompatible_configs_are_refused(run, tmp_path):
     d = _copy(run, tmp_path, "arch")
     _edit_config(d, architecture="impala")
@@ -245,13 +255,22 @@ def test_incompatible_configs_are_refused(run, tmp_path):
     # A checkpoint whose saved network is not the one its config builds (both files say 16
     # channels, the arrays have 8): refused on the layout before any array is read.
     d = _copy(run, tmp_path, "layout")
-    _edit_config(d, arch_channels=16)
-    meta = ck.latest(d) / ck.META_FILE
-    doc = json.loads(meta.read_text())
-    doc["config"]["arch_channels"] = 16
-    meta.write_text(json.dumps(doc))
+    _edit_both(d, arch_channels=16)
     with pytest.raises(ck.CheckpointError, match=r"network layout differs.*actor_out.*\[3, 3, 8, 78\]"):
         P.load_policy(d)
+
+    # The observation options are read from the config: a run that says it was trained with
+    # the reserved-cell channel is rebuilt with 30 input channels, so the saved 29-channel
+    # arrays are refused; filtered masks change no shape and are honoured.
+    d = _copy(run, tmp_path, "obs")
+    _edit_both(d, reserved_obs=True, filtered_masks=True)
+    with pytest.raises(ck.CheckpointError,
+                       match=r"input_proj.*\[3, 3, 29, 8\] float32 \(saved\) != \[3, 3, 30, 8\]"):
+        P.load_policy(d)
+    _edit_both(d, reserved_obs=False, filtered_masks=True)
+    lp = P.load_policy(d)
+    assert lp.env_config.filtered_masks and not lp.env_config.reserved_channel
+    assert lp.obs_shape == (8, 8, 29)
 
     # Through the tournament: the config is refused when the agents are built, before any game.
     from jaxrts.tournament.runner import Tournament
