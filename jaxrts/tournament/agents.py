@@ -173,9 +173,11 @@ def register_checkpoint_loader(fn: Callable) -> Callable:
 
 
 def _load_checkpoint(spec, deterministic: bool) -> JaxAgent:
+    from jaxrts.tournament.config import checkpoint_config_file
+
     path = Path(spec.path)
-    cfg_file = path / "config.json"
-    if not cfg_file.is_file():
+    cfg_file = checkpoint_config_file(path)
+    if cfg_file is None:
         raise AgentError(f"agent {spec.name!r}: checkpoint {path} has no config.json")
     try:
         cfg = json.loads(cfg_file.read_text())
@@ -187,12 +189,17 @@ def _load_checkpoint(spec, deterministic: bool) -> JaxAgent:
         except ImportError:
             pass
     for loader in _CHECKPOINT_LOADERS:
-        agent = loader(path, cfg, deterministic)
+        try:
+            agent = loader(path, cfg, deterministic)
+        except (ValueError, RuntimeError, OSError) as e:  # a loader's refusal, with its reason
+            raise AgentError(f"agent {spec.name!r}: checkpoint {path} refused: {e}") from e
         if agent is not None:
             return dataclasses.replace(agent, name=spec.name)
-    raise AgentError(f"agent {spec.name!r}: no checkpoint loader accepts {path} (the training "
-                     "layer registers one with jaxrts.tournament.agents.register_checkpoint_loader;"
-                     f" none of {', '.join(CHECKPOINT_LOADER_MODULES)} provides it yet)")
+    fields = ", ".join(sorted(map(str, cfg))[:6]) if isinstance(cfg, dict) else type(cfg).__name__
+    raise AgentError(f"agent {spec.name!r}: no checkpoint loader accepts {path} (its "
+                     f"{cfg_file.name} has the top-level fields: {fields or 'none'}; a trainer "
+                     "run's has 'config'; loaders register with jaxrts.tournament.agents."
+                     "register_checkpoint_loader)")
 
 
 # ------------------------------------------------------------------------------------------------

@@ -121,6 +121,18 @@ def _fail(field: str, msg: str):
     raise ConfigError(f"{field}: {msg}")
 
 
+def checkpoint_config_file(path: Path) -> Path | None:
+    """The training run's `config.json` for a checkpoint agent's `path`: a run directory's own,
+    or, for one checkpoint of a run (`<run>/checkpoints/update_<n>/`, which holds `meta.json`),
+    its run's; None if neither exists."""
+    path = Path(path)
+    if (path / "config.json").is_file():
+        return path / "config.json"
+    if (path / "meta.json").is_file() and (path.parent.parent / "config.json").is_file():
+        return path.parent.parent / "config.json"
+    return None
+
+
 def _agent(i: int, raw: Any, known_jax: Sequence[str] | None,
            known_java: Sequence[str] | None, base: Path) -> AgentSpec:
     where = f"agents[{i}]"
@@ -150,9 +162,10 @@ def _agent(i: int, raw: Any, known_jax: Sequence[str] | None,
             p = (base / p) if (base / p).exists() else p
         if not p.exists():
             _fail(f"{where}.path", f"checkpoint {path!r} does not exist")
-        if not (p / "config.json").is_file():
+        if checkpoint_config_file(p) is None:
             _fail(f"{where}.path", f"checkpoint {path!r} has no config.json (it tells the "
-                                   "architecture and the observation)")
+                                   "architecture and the observation): name a training run's "
+                                   "directory or one of its checkpoints/update_<n> folders")
         return AgentSpec(name=name, type=typ, path=str(p))
     bot = raw.get("bot", name)
     if not isinstance(bot, str):

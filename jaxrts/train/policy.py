@@ -337,14 +337,12 @@ def load_policy(path: str | Path) -> LoadedPolicy:
 
 def checkpoint_loader(path, config_dict, deterministic: bool):
     """`jaxrts.tournament.agents`' loader: a trainer run (or checkpoint) directory as a "rows"
-    `JaxAgent`. It claims every directory it is given (it is the training layer's only loader):
-    a `config.json` that is not a trainer run's is refused with the reason, not passed over,
-    so the tournament reports what is wrong with it instead of "no loader accepts"."""
+    `JaxAgent`. A `config.json` without the `config` object a trainer run writes is not this
+    loader's (None: another loader may read it); a trainer run's checkpoint that cannot be loaded
+    is refused with the reason (`CheckpointError`), which the tournament reports."""
     path = Path(path)
-    if isinstance(config_dict, dict) and not isinstance(config_dict.get("config"), dict):
-        fields = ", ".join(sorted(map(str, config_dict))[:6]) or "none"
-        _refuse(f"{path / CONFIG_FILE}: field 'config' (the TrainConfig object a trainer run "
-                f"writes) is missing; top-level fields: {fields}")
+    if not (isinstance(config_dict, dict) and isinstance(config_dict.get("config"), dict)):
+        return None
     return load_policy(path).agent(deterministic=deterministic)
 
 

@@ -74,7 +74,20 @@ def test_checkpoint_needs_its_config_json(tmp_path):
     assert c.agents[1].path == str(ck)
 
 
-def test_checkpoint_without_a_loader_is_refused_before_any_game(tmp_path):
+def test_one_checkpoint_of_a_run_reads_the_runs_config_json(tmp_path):
+    update = tmp_path / "run" / "checkpoints" / "update_3"
+    update.mkdir(parents=True)
+    raw = cfg(agents=["WorkerRush", {"name": "ppo", "type": "checkpoint", "path": str(update)}])
+    with pytest.raises(ConfigError, match=r"agents\[1\].path: .*config.json"):
+        load(raw)  # not a checkpoint (no meta.json) and no config.json
+    (update / "meta.json").write_text("{}")
+    with pytest.raises(ConfigError, match=r"agents\[1\].path: .*config.json"):
+        load(raw)  # a checkpoint, but its run has no config.json
+    (tmp_path / "run" / "config.json").write_text("{}")
+    assert load(raw).agents[1].path == str(update)
+
+
+def test_checkpoint_without_a_loader_is_refused_before_any_game(tmp_path, monkeypatch):
     from jaxrts.tournament.agents import AgentError, build_jax_agent
 
     ck = tmp_path / "ckpt"
@@ -86,11 +99,29 @@ def test_checkpoint_without_a_loader_is_refused_before_any_game(tmp_path):
 
     saved = list(agents_mod._CHECKPOINT_LOADERS)
     agents_mod._CHECKPOINT_LOADERS.clear()
+    monkeypatch.setattr(agents_mod, "CHECKPOINT_LOADER_MODULES", ())  # nothing registers one
     try:
         with pytest.raises(AgentError, match="no checkpoint loader"):
             build_jax_agent(c.agents[1])
     finally:
         agents_mod._CHECKPOINT_LOADERS[:] = saved
+
+
+def test_a_loaders_refusal_names_the_agent_and_the_reason(tmp_path):
+    """A config.json no loader reads is refused naming its fields; a trainer run's that the
+    training layer's loader cannot load is refused with that loader's reason."""
+    from jaxrts.tournament.agents import AgentError, build_jax_agent
+
+    ck = tmp_path / "ckpt"
+    ck.mkdir()
+    (ck / "config.json").write_text(json.dumps({"arch": "uecd"}))
+    c = load(cfg(agents=["WorkerRush", {"name": "ppo", "type": "checkpoint",
+                                        "path": str(ck)}]))
+    with pytest.raises(AgentError, match=r"agent 'ppo': no checkpoint loader .*fields: arch"):
+        build_jax_agent(c.agents[1])
+    (ck / "config.json").write_text(json.dumps({"config": {"architecture": "unet"}}))
+    with pytest.raises(AgentError, match=r"agent 'ppo': checkpoint .* refused: "):
+        build_jax_agent(c.agents[1])
 
 
 def test_a_registered_checkpoint_loader_plugs_in(tmp_path):

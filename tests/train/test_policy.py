@@ -243,8 +243,7 @@ def test_incompatible_configs_are_refused(run, tmp_path):
     (d / "config.json").write_text(json.dumps({"maps": [MAP8], "agents": []}))
     with pytest.raises(ck.CheckpointError, match=r"notrain/config.json: expected an object with a 'config'"):
         P.load_policy(d)
-    with pytest.raises(ck.CheckpointError, match=r"notrain/config.json: field 'config'.*agents, maps"):
-        P.checkpoint_loader(d, json.loads((d / "config.json").read_text()), True)
+    assert P.checkpoint_loader(d, json.loads((d / "config.json").read_text()), True) is None
 
     d = _copy(run, tmp_path, "badfield")
     _edit_config(d, arch_channel=8)
