@@ -271,9 +271,10 @@ def test_incompatible_configs_are_refused(run, tmp_path):
     assert lp.obs_shape == (8, 8, 29)
 
     # Through the tournament: the config is refused when the agents are built, before any game.
+    from jaxrts.tournament.agents import AgentError
     from jaxrts.tournament.runner import Tournament
 
-    with pytest.raises(ck.CheckpointError, match="architecture"):
+    with pytest.raises(AgentError, match=r"agent 'bad': checkpoint .* refused: .*architecture"):
         Tournament(_tournament(run, tmp_path / "t", agents=[
             {"name": "bad", "type": "checkpoint", "path": str(tmp_path / "arch")}, "WorkerRush"]))
 
