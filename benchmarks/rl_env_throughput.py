@@ -8,7 +8,8 @@ jaxrts' standard 29 / extended 73) and masks are produced.
 
 - JAX: `SelfPlayEnv` (both seats act: two observations and two mask sets per game) and
   `SingleAgentEnv` against PassiveAI, batched with `batching.vmap_games`, a `lax.scan` of T steps
-  in one jit, the actions drawn by `masks.random_valid_rows` inside it. Encodings: standard
+  in one jit, the actions drawn by `masks.random_valid_rows` inside it (its uint32 per cell from
+  `sampling.hash_bits`, seeded per step). Encodings: standard
   (27 gym planes + 2 terrain planes) and extended (73).
 - Java (one JVM, JIT warmed first): `JNIGridnetVecClient` as gym's `MicroRTSGridModeVecEnv`
   drives it (`getMasks(0)` to numpy, rows sampled in numpy, packed to `JArray`s, `gameStep`,
@@ -39,7 +40,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from benchmarks.env_throughput import (JavaEnv, cpu_model, git_rev, java_version,  # noqa: E402
-                                       peak_rss_mib, run_subprocess)
+                                       peak_rss_mib)
 
 MAP = "maps/16x16/basesWorkers16x16A.xml"
 MAX_STEPS = 2000
@@ -47,14 +48,20 @@ MAX_STEPS = 2000
 SEGMENTS = ((0, 6), (6, 10), (10, 14), (14, 18), (18, 22), (22, 29), (29, 78))
 
 
-def sample_valid_np(rng, mask):
-    """`(..., cells, 7)` int32: per component, uniform among the allowed options (argmax of
-    uniform noise over the allowed bits; 0 where none is allowed)."""
+def sample_valid_np(rng, mask, source):
+    """`(..., cells, 7)` int32 rows: at the source cells only (`source` `(..., cells)` bool),
+    per component uniform among the allowed options (argmax of uniform noise over the allowed
+    bits; 0 where none is allowed); 0 elsewhere. Like the JAX sampler it touches only the
+    source cells' mask rows, so neither side pays for the cells without an idle unit."""
     import numpy as np
 
-    noise = rng.random(mask.shape, dtype=np.float32)
-    noise = np.where(mask != 0, noise, -1.0)
-    return np.stack([noise[..., a:b].argmax(-1) for a, b in SEGMENTS], -1).astype(np.int32)
+    out = np.zeros(mask.shape[:-1] + (len(SEGMENTS),), np.int32)
+    idx = np.nonzero(source)
+    rows = mask[idx]
+    noise = rng.random(rows.shape, dtype=np.float32)
+    noise = np.where(rows != 0, noise, -1.0)
+    out[idx] = np.stack([noise[:, a:b].argmax(-1) for a, b in SEGMENTS], -1)
+    return out
 
 
 class JavaRLEnv(JavaEnv):
@@ -82,7 +89,7 @@ class JavaRLEnv(JavaEnv):
             action_mask = np.array(self.client.getMasks(0))
             source = action_mask[:, :, :, 0].reshape(self.num_envs, -1)
             mask = action_mask[:, :, :, 1:].reshape(self.num_envs, self.cells, -1)
-            actions = sample_valid_np(self.rng, mask)
+            actions = sample_valid_np(self.rng, mask, source == 1)
             actions = np.concatenate((self.source_idx, actions), 2)[np.where(source == 1)]
             counts = source.sum(1)
             java_actions = [None] * len(counts)
@@ -98,7 +105,9 @@ class JavaRLEnv(JavaEnv):
             obs = np.array([self._encode_obs(np.array(o)) for o in responses.observation])
         else:
             self.client.getMasks(0)
-            self.actions[...] = sample_valid_np(self.rng, self.action_mask)
+            # The shared buffer has no source column: an idle own unit always has its NONE bit.
+            self.actions[...] = sample_valid_np(self.rng, self.action_mask,
+                                                self.action_mask[..., 0] != 0)
             responses = self.client.gameStep(self.zeros)
             obs = self.obs
         reward, done = np.array(responses.reward), np.array(responses.done)
@@ -107,17 +116,41 @@ class JavaRLEnv(JavaEnv):
 
 # --------------------------------------------------------------------------------------------
 
+def run_subprocess(argv, timeout, log):
+    """Run this script as a worker in a fresh process; returns the JSON records it printed
+    (lines starting '@@'), plus an error record if it failed or timed out."""
+    import subprocess
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    try:
+        proc = subprocess.run([sys.executable, str(Path(__file__).resolve())] + argv, cwd=REPO,
+                              env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return [{"error": f"timed out after {timeout:.0f}s"}]
+    records = [json.loads(line[2:]) for line in proc.stdout.splitlines() if line.startswith("@@")]
+    for rec in records:
+        log(rec)
+    if proc.returncode != 0:
+        records.append({"error": f"exit code {proc.returncode}",
+                        "stderr_tail": proc.stderr[-2000:]})
+        log(records[-1])
+    return records
+
+
 def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats: int,
-               seed: int) -> dict:
+               seed: int, capacity: str = "economic") -> dict:
     import jax
     import jax.numpy as jnp
 
     from jaxrts.env import env as env_lib
     from jaxrts.env import masks as masks_lib
+    from jaxrts.env import sampling
     from jaxrts.env.batching import vmap_games
     from jaxrts.env.maps import load_map
 
-    game_params = load_map(MAP, max_cycles=MAX_STEPS)
+    game_params = load_map(MAP, max_cycles=MAX_STEPS,
+                           max_units=None if capacity == "cells" else capacity)
     config = env_lib.EnvConfig(encoding=encoding)
     params = env_lib.make_params(game_params, config)
     if opponent == "selfplay":
@@ -128,27 +161,34 @@ def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats:
         bot = registry.get_bot("passiveAI")
         env = env_lib.SingleAgentEnv(config, opponent=bot.policy, opponent_init=bot.init_bot_state)
 
-    def act(key, obs):
-        return masks_lib.random_valid_rows(key, obs.action_mask, obs.source_mask)
+    def act(bits, obs):
+        # `bits`: one uint32 per cell from `sampling.hash_bits` (a counter hash, the counterpart
+        # of numpy's PCG64 on the Java side; Threefry for every cell would cost more than the
+        # engine's step on this CPU, as in benchmarks/env_throughput.py).
+        return masks_lib.random_valid_rows(None, obs.action_mask, obs.source_mask, bits)
 
     reset = vmap_games(env.reset, in_axes=(0, None))
     step = vmap_games(env.step, in_axes=(0, 0, 0, None))
-    sample = jax.vmap(jax.vmap(act)) if opponent == "selfplay" else jax.vmap(act)
+    # The sampler's loop over source-cell chunks takes the batch's largest trip count through
+    # `vmap_games`' named axis (a plain vmap would select its carry per iteration).
+    sample = vmap_games(jax.vmap(act)) if opponent == "selfplay" else vmap_games(act)
 
     def run(states, obs, key):
         def body(carry, _):
-            states, obs, key, ends = carry
+            states, obs, key, ends, overflow = carry
             key, ka, ks = jax.random.split(key, 3)
             lead = (num_envs, 2) if opponent == "selfplay" else (num_envs,)
-            akeys = jax.random.split(ka, num_envs * (2 if opponent == "selfplay" else 1))
-            rows = sample(akeys.reshape(lead + akeys.shape[1:]), obs)
-            obs, states, _, term, trunc, _ = step(jax.random.split(ks, num_envs), states, rows,
-                                                  params)
-            return (states, obs, key, ends + jnp.sum(term | trunc)), None
+            cells = obs.source_mask.shape[-1]
+            bits = sampling.hash_bits(jax.random.bits(ka, (), jnp.uint32), lead + (cells,))
+            rows = sample(bits, obs)
+            obs, states, _, term, trunc, info = step(jax.random.split(ks, num_envs), states,
+                                                     rows, params)
+            overflow = overflow + jnp.sum(info["step_info"].slot_overflow)
+            return (states, obs, key, ends + jnp.sum(term | trunc), overflow), None
 
-        (states, obs, key, ends), _ = jax.lax.scan(body, (states, obs, key, jnp.int32(0)), None,
-                                                   length=steps)
-        return states, obs, key, ends
+        (states, obs, key, ends, overflow), _ = jax.lax.scan(
+            body, (states, obs, key, jnp.int32(0), jnp.int32(0)), None, length=steps)
+        return states, obs, key, ends, overflow
 
     key = jax.random.PRNGKey(seed)
     obs, states = reset(jax.random.split(key, num_envs), params)
@@ -156,17 +196,21 @@ def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats:
     t = time.perf_counter()
     compiled = jitted.lower(states, obs, key).compile()
     compile_s = time.perf_counter() - t
-    states, obs, key, ends = compiled(states, obs, key)
+    states, obs, key, ends, overflow = compiled(states, obs, key)
     jax.block_until_ready(ends)
+    total_ends, total_overflow = int(ends), int(overflow)
     times = []
     while len(times) < repeats:
         t = time.perf_counter()
-        states, obs, key, ends = compiled(states, obs, key)
+        states, obs, key, ends, overflow = compiled(states, obs, key)
         jax.block_until_ready((states, obs, ends))
         times.append(time.perf_counter() - t)
+        total_ends, total_overflow = total_ends + int(ends), total_overflow + int(overflow)
     best = min(times)
     return {"side": "jax", "num_envs": num_envs, "opponent": opponent, "encoding": encoding,
             "channels": config.num_channels, "steps": steps, "compile_s": compile_s,
+            "capacity": capacity, "slots": game_params.num_slots,
+            "episodes_ended": total_ends, "slot_overflow": total_overflow,
             "call_s_min": best, "call_s_all": times, "steps_per_s": num_envs * steps / best,
             "peak_rss_mib": peak_rss_mib()}
 
@@ -242,6 +286,10 @@ def write_report(path: Path, header: dict, jax_recs, java_recs) -> str:
             extra = f" ({rate / std[(r['opponent'], r['num_envs'])]:.2f}x standard)"
         lines.append(f"| jaxrts | {r['encoding']} ({r['channels']} ch){extra} | {r['opponent']} | "
                      f"{r['num_envs']} | {rate:,.0f} | {ratio:.1f}x |")
+    caps = sorted({(r.get("capacity"), r.get("slots")) for r in jax_recs if "steps_per_s" in r})
+    overflow = sum(r.get("slot_overflow", 0) for r in jax_recs if "steps_per_s" in r)
+    lines += ["", "JAX slot table: " + ", ".join(f"{c} ({n} slots)" for c, n in caps)
+              + f"; slot overflows over every JAX call: {overflow} (must be 0)."]
     text = "\n".join(lines) + "\n"
     path.write_text(text)
     return text
@@ -251,12 +299,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="small smoke run")
     ap.add_argument("--jax-envs", default="64,1024,4096")
+    ap.add_argument("--extended-envs", default="",
+                    help="num_envs for the extended encoding (default: --jax-envs)")
     ap.add_argument("--java-envs", default="16,64")
     ap.add_argument("--opponents", default="selfplay,passive")
     ap.add_argument("--encodings", default="standard,extended")
     ap.add_argument("--steps", type=int, default=0, help="JAX steps per call (default: by size)")
     ap.add_argument("--java-steps", type=int, default=400)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--capacity", default="economic", choices=("economic", "cells"),
+                    help="JAX slot table: maps.economic_capacity (exact for masked agent rows "
+                         "and PassiveAI: no player's resources go negative; slot_overflow is "
+                         "counted and reported) or one slot per cell")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out-md", default="")
     ap.add_argument("--worker", default="", help=argparse.SUPPRESS)
@@ -271,7 +325,7 @@ def main(argv=None) -> int:
             java_worker(spec["envs"], spec["steps"], spec["warmup"], a.seed, emit)
         else:
             emit(jax_worker(spec["num_envs"], spec["opponent"], spec["encoding"], spec["steps"],
-                            spec["repeats"], a.seed))
+                            spec["repeats"], a.seed, spec.get("capacity", "economic")))
         return 0
 
     if a.quick:
@@ -288,11 +342,12 @@ def main(argv=None) -> int:
     jax_recs = []
     for opponent in a.opponents.split(","):
         for encoding in a.encodings.split(","):
-            for n in jax_envs:
+            ext_envs = [int(x) for x in a.extended_envs.split(",") if x] or jax_envs
+            for n in (jax_envs if encoding == "standard" else ext_envs):
                 steps = a.steps or max(8, min(256, 16384 // n))
                 jax_recs += run_subprocess(["--worker", json.dumps({
                     "side": "jax", "num_envs": n, "opponent": opponent, "encoding": encoding,
-                    "steps": steps, "repeats": a.repeats})], 1800, log)
+                    "steps": steps, "repeats": a.repeats, "capacity": a.capacity})], 1800, log)
     out = Path(a.out_md) if a.out_md else Path("/tmp/rl_env_throughput.md")
     print(write_report(out, header, [r for r in jax_recs if r.get("side") == "jax" or "error" in r],
                        [r for r in java_recs if r.get("side") == "java"]))

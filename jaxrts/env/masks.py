@@ -89,73 +89,147 @@ def _field(word, first: int, width: int):
     return (word >> first) & ((1 << width) - 1)
 
 
+# Per-slot unit word gathered once per cell by `_raw_components` (one gather instead of one per
+# field, and the per-type lookups done per slot instead of per cell): bits 0-7 the cell code
+# `4*type + owner + 1`, then the flags and fields below.
+_PV_BUSY, _PV_CARRIES, _PV_CAN_MOVE, _PV_CAN_HARVEST = 8, 9, 10, 11
+_PV_RANGE, _PV_PRODUCES, _PV_IS_RESOURCE, _PV_IS_STOCKPILE = 12, 14, 21, 22
+
+
+def _disk_words():
+    """Per clipped attack range r (0-3): the attack offsets `getUnitActions` lists, as the
+    (lo, hi) words of the packed attack layout: the disk dx^2 + dy^2 <= r^2 without the centre
+    (range 1: the 4 orthogonal neighbours; the 7x7 window holds ranges up to 3)."""
+    lo, hi = [], []
+    for r in range(_R + 1):
+        bits = [k for k, (dx, dy) in enumerate(zip(_OFF_DX, _OFF_DY))
+                if 0 < dx * dx + dy * dy <= r * r and max(abs(dx), abs(dy)) <= r]
+        lo.append(sum(1 << k for k in bits if k < 32))
+        hi.append(sum(1 << (k - 32) for k in bits if k >= 32))
+    return tuple(lo), tuple(hi)
+
+
+_DISK_LO, _DISK_HI = _disk_words()
+
+
+def _by_small(table, index):
+    """`table[index]` for a short Python tuple of constants (a select chain, see `by_type`)."""
+    out = jnp.full(jnp.shape(index), table[0], _U)
+    for k in range(1, len(table)):
+        out = jnp.where(index == k, _U(table[k]), out)
+    return out
+
+
+def _slot_words(params: GameParams, state: GameState):
+    """`(slots,)` int32: each slot's unit word (`_PV_*` layout)."""
+    utt = params.utt
+    ut = state.unit_type.astype(jnp.int32)
+    owner = state.owner.astype(jnp.int32)
+    produces_bits = jnp.sum(utt.produces.astype(jnp.int32) << jnp.arange(NUM_TYPES), axis=-1)
+    rng = jnp.minimum(utt.attack_range.astype(jnp.int32) * utt.can_attack.astype(jnp.int32), _R)
+    per_type = ((utt.can_move.astype(jnp.int32) << _PV_CAN_MOVE)
+                | (utt.can_harvest.astype(jnp.int32) << _PV_CAN_HARVEST)
+                | (jnp.maximum(rng, 0) << _PV_RANGE)
+                | (produces_bits.astype(jnp.int32) << _PV_PRODUCES)
+                | (utt.is_resource.astype(jnp.int32) << _PV_IS_RESOURCE)
+                | (utt.is_stockpile.astype(jnp.int32) << _PV_IS_STOCKPILE))
+    return ((4 * ut + owner + 1) | (state.busy.astype(jnp.int32) << _PV_BUSY)
+            | ((state.resources > 0).astype(jnp.int32) << _PV_CARRIES)
+            | rules.by_type(per_type, ut))
+
+
+def _flag(v, bit: int):
+    return ((v >> bit) & 1) == 1
+
+
 def _raw_components(params: GameParams, state: GameState, player):
     """Per padded cell (`y*Wp + x`), what Java's `getUnitActions` lists for the unit standing
     there, judged on the current board (pending reservations ignored, spec §4.4), packed:
     `(raw (cells,) uint32, attack_lo, attack_hi (cells,) uint32, nb_cell (4, cells) int32)` with
     `raw` in the `_RAW_*` layout and `nb_cell[d]` the neighbour cell in direction d (`cells` off
-    the board)."""
+    the board).
+
+    Each cell reads one word: its unit's `_slot_words` entry (or BLOCKED / EMPTY); the
+    neighbours' words come from shifted copies of that grid, the attack targets from row
+    bitboards of the enemy cells."""
     hp_, wp = params.padded_height, params.padded_width
     cells = hp_ * wp
-    utt = params.utt
     player = jnp.asarray(player, jnp.int32)
     slot = state.occupancy.astype(jnp.int32)
     has = slot >= 0
-    s = jnp.maximum(slot, 0)
-    ut = state.unit_type[s].astype(jnp.int32)
-    owner = state.owner[s].astype(jnp.int32)
-    carried = state.resources[s]
-    source = has & (owner == player) & ~state.busy[s]
-
+    v = _slot_words(params, state)[jnp.maximum(slot, 0)]
     yy, xx = jnp.divmod(jnp.arange(cells, dtype=jnp.int32), wp)
     on_board = (xx < params.width) & (yy < params.height)
     blocked = (params.terrain.reshape(-1) != 0) | ~on_board
-    code = jnp.where(blocked, rules.BLOCKED,
-                     jnp.where(has, 4 * ut + owner + 1, rules.EMPTY)).reshape(hp_, wp)
-    can_move = rules.by_type(utt.can_move, ut)
-    can_harvest = rules.by_type(utt.can_harvest, ut)
-    move, harvest, ret, free, nb_cell = [], [], [], [], []
+    cv = jnp.where(blocked, rules.BLOCKED, jnp.where(has, v, rules.EMPTY))
+    owner = (v & 3) - 1
+    source = has & (owner == player) & ~_flag(v, _PV_BUSY)
+    can_move = _flag(v, _PV_CAN_MOVE)
+    can_harvest = _flag(v, _PV_CAN_HARVEST)
+    carries = _flag(v, _PV_CARRIES)
+    grid = cv.reshape(hp_, wp)
     on2 = on_board.reshape(hp_, wp)
+    move, harvest, ret, free, nb_cell = [], [], [], [], []
     for d in range(NUM_DIRS):
-        nb = _shift(code, DIR_DY[d], DIR_DX[d], rules.BLOCKED).reshape(-1)
-        nb_type = jnp.maximum(nb, 0) // 4
-        nb_owner = jnp.maximum(nb, 0) % 4 - 1
+        nb = _shift(grid, DIR_DY[d], DIR_DX[d], rules.BLOCKED).reshape(-1)
+        unit = nb >= 0
         empty = nb == rules.EMPTY
         move.append(can_move & empty)
-        harvest.append(can_harvest & (carried == 0) & (nb >= 0)
-                       & rules.by_type(utt.is_resource, nb_type))
-        ret.append(can_harvest & (carried > 0) & (nb >= 0)
-                   & rules.by_type(utt.is_stockpile, nb_type) & (nb_owner == player))
+        harvest.append(can_harvest & ~carries & unit & _flag(nb, _PV_IS_RESOURCE))
+        ret.append(can_harvest & carries & unit & _flag(nb, _PV_IS_STOCKPILE)
+                   & ((nb & 3) - 1 == player))
         free.append(empty)
         nb_cell.append(jnp.where(_shift(on2, DIR_DY[d], DIR_DX[d], False).reshape(-1),
                                  (yy + DIR_DY[d]) * wp + xx + DIR_DX[d], cells))
     resources = state.player_resources[jnp.clip(player, 0, 1)]
-    produces_bits = jnp.sum(utt.produces.astype(jnp.int32) << jnp.arange(NUM_TYPES), axis=-1)
-    affordable = _bits([resources >= utt.cost[k] for k in range(NUM_TYPES)])  # scalar
-    afford = rules.by_type(produces_bits, ut).astype(_U) & affordable
+    affordable = _bits([resources >= params.utt.cost[k] for k in range(NUM_TYPES)])  # scalar
+    afford = (_field(v, _PV_PRODUCES, NUM_TYPES).astype(_U)) & affordable
     raw = (_bits(move, _RAW_MOVE) | _bits(harvest, _RAW_HARVEST) | _bits(ret, _RAW_RETURN)
            | _bits(free, _RAW_FREE) | (afford << _RAW_AFFORD) | _bits([source], _RAW_SOURCE))
 
-    # Attack: an enemy (owner >= 0, not the player) at an offset within the unit's range. Range 1
-    # lists the 4 orthogonal neighbours only, range > 1 the Euclidean disk (spec §4.4): both are
-    # the disk dx^2 + dy^2 <= r^2 (the centre is the unit itself). The window is 2*maxRange+1, so
-    # offsets outside the radius-3 disk are never legal and are skipped.
-    code_owner = jnp.maximum(code, 0) % 4 - 1
-    enemy = (code >= 0) & (code_owner >= 0) & (code_owner != player)
-    r = rules.by_type(utt.attack_range, ut) * rules.by_type(utt.can_attack, ut)
+    # Attack: an enemy (owner >= 0, not the player) at an offset within the unit's range (the
+    # disk of `_disk_words`, selected by the unit's clipped range).
+    enemy = (cv >= 0) & (owner >= 0) & (owner != player)
+    r = _field(v, _PV_RANGE, 2)
+    disk_lo, disk_hi = _by_small(_DISK_LO, r), _by_small(_DISK_HI, r)
+    if wp + 2 * _R <= 32:
+        lo, hi = _attack_bitboard(enemy.reshape(hp_, wp))
+    else:
+        lo, hi = _attack_shifts(enemy.reshape(hp_, wp))
+    return raw, lo & disk_lo, hi & disk_hi, jnp.stack(nb_cell)
+
+
+def _attack_bitboard(enemy):
+    """`(lo, hi)` `(cells,)` uint32: bit k set where an enemy stands at attack offset k of the
+    cell (every offset of the 7x7 window; the range disk is applied by the caller). Each board
+    row becomes one word (bit x+3 for column x), so window row dy of cell (y, x) is 7 bits of
+    row y+dy's word shifted right by x: 7 small shifts per cell instead of 48 shifted grids."""
+    h, w = enemy.shape
+    row = jnp.sum(enemy.astype(_U) << (jnp.arange(w, dtype=_U) + _R), axis=-1, dtype=_U)
+    row = jnp.pad(row, _R)
+    xs = jnp.arange(w, dtype=_U)[None, :]
+    chunks = [((row[j:j + h, None] >> xs) & ((1 << _W) - 1)).reshape(-1) for j in range(_W)]
+    lo = chunks[0] | (chunks[1] << 7) | (chunks[2] << 14) | (chunks[3] << 21) | (chunks[4] << 28)
+    hi = (chunks[4] >> 4) | (chunks[5] << 3) | (chunks[6] << 10)
+    return lo, hi
+
+
+def _attack_shifts(enemy):
+    """`_attack_bitboard` for boards too wide for one word per row: one shifted grid per offset
+    of the radius-3 disk (offsets outside it are never legal)."""
+    cells = enemy.size
     lo = jnp.zeros((cells,), _U)
     hi = jnp.zeros((cells,), _U)
     for k, (dx, dy) in enumerate(zip(_OFF_DX, _OFF_DY)):
         d2 = dx * dx + dy * dy
         if d2 == 0 or d2 > _R * _R:
             continue
-        bit = (_shift(enemy, dy, dx, False).reshape(-1) & (r >= max(abs(dx), abs(dy)))
-               & (r * r >= d2)).astype(_U)
+        bit = _shift(enemy, dy, dx, False).reshape(-1).astype(_U)
         if k < 32:
             lo = lo | (bit << k)
         else:
             hi = hi | (bit << (k - 32))
-    return raw, lo, hi, jnp.stack(nb_cell)
+    return lo, hi
 
 
 def _assemble(raw, lo, hi):
@@ -237,10 +311,16 @@ def action_masks(params: GameParams, state: GameState, player, *, filtered: bool
     raw, lo, hi, nb_cell = _raw_components(params, state, player)
     if filtered:
         raw = _filter_raw(params, state, raw, nb_cell, player)
+    # Materialised once: XLA:CPU would otherwise fuse (and so recompute) the whole per-cell
+    # computation into each consumer (the words, the source plane).
+    raw, lo, hi = jax.lax.optimization_barrier((raw, lo, hi))
     w0, w1, w2 = _assemble(raw, lo, hi)
     source = _field(raw, _RAW_SOURCE, 1) == 1
     if packed:
         return _stack_words(w0, w1, w2), source
+    # The words are materialised first: fused into the 78-wide unpacking loop, their whole
+    # computation would be redone for every entry.
+    w0, w1, w2 = jax.lax.optimization_barrier((w0, w1, w2))
     return _unpack(w0, w1, w2), source
 
 
@@ -294,24 +374,15 @@ def _pick(words, r):
     return jnp.where(in_hi, 32 + _select_bit(hi, r - n_lo), _select_bit(lo, r))
 
 
-def random_valid_rows(key, cell_mask, source):
-    """`(Hp*Wp, 7)` int32: at each source cell, every component uniform among the options its
-    segment of `cell_mask` allows (0 where none is); other cells 0. `cell_mask` is `(..., 78)`
-    bool (the faster input when the mask is computed in the same jit) or packed `(..., 3)`
-    uint32 (`action_masks(..., packed=True)`). One uint32 per
-    cell is split in mixed radix by the per-cell option counts, like `sampling.rows_from_bits`
-    (their product is at most 526,848, so each choice is off uniform by at most 1 part in
-    8,152).
+# Rows sampled in chunks of this many source cells per game (one chunk covers a typical game's
+# idle units; a game with more takes more trips, up to the batch's largest under `vmap_games`).
+SAMPLE_CHUNK = 16
 
-    """
-    # Packing a bool mask is a reduction, which XLA:CPU materialises; packed words straight
-    # from `action_masks` would instead have the whole mask computation fused into (and
-    # recomputed by) this sampler's loops, so they take the same route (measured: 5-6x faster).
-    if cell_mask.dtype == _U:
-        cell_mask = unpack_mask(cell_mask)
-    cell_mask = pack_mask(cell_mask)
-    w0, w1, w2 = (cell_mask[..., i] for i in range(PACKED_WORDS))
-    bits = jax.random.bits(key, w0.shape, _U)
+
+def _draw(w0, w1, w2, bits):
+    """One packed row (uint32, `_ROW_SHIFTS` layout) per element from the packed mask words and
+    one uniform uint32 each: the bits split in mixed radix by the per-component option counts,
+    each digit picking among the allowed options (0 where a component allows none)."""
     packed = jnp.zeros_like(w0)
     for (seg, _), shift in zip(_segments(w0, w1, w2), _ROW_SHIFTS):
         words = seg if isinstance(seg, tuple) else (seg,)
@@ -319,12 +390,62 @@ def random_valid_rows(key, cell_mask, source):
         pick = _pick(words, (bits % jnp.maximum(count, 1)).astype(jnp.int32))
         packed = packed | (jnp.where(count > 0, pick, 0).astype(_U) << shift)
         bits = bits // jnp.maximum(count, 1)
-    packed = jnp.where(source, packed, 0)
-    # One uint32 per cell computed in one elementwise pass, then unpacked by a broadcast shift:
-    # seven separate per-component outputs would each get the whole mask computation fused
-    # into them by XLA:CPU (computed seven times).
+    return packed
+
+
+def _unpack_rows(packed):
     return ((packed[..., None] >> jnp.array(_ROW_SHIFTS, _U)) & jnp.array(_ROW_FIELD_MASKS, _U)
             ).astype(jnp.int32)
+
+
+def random_valid_rows(key, cell_mask, source, bits=None):
+    """`(Hp*Wp, 7)` int32: at each source cell, every component uniform among the options its
+    segment of `cell_mask` allows (0 where none is); other cells 0. `cell_mask` is `(Hp*Wp, 78)`
+    bool or packed `(Hp*Wp, 3)` uint32 (`action_masks(..., packed=True)`); `source` `(Hp*Wp,)`.
+    Each source cell's uint32 of `bits` (default `jax.random.bits(key, (Hp*Wp,))`; a caller may
+    pass its own, e.g. `sampling.hash_bits` in benchmarks, and `key` is then unused) is split in
+    mixed radix by the cell's option counts, like `sampling.rows_from_bits` (their product is
+    at most 526,848, so each choice is off uniform by at most 1 part in 8,152).
+
+    Only the source cells are visited (why: packing and sampling all `Hp*Wp` cells' 78 entries
+    cost several engine steps, and a game has a handful of idle units): the source cells are
+    ranked through a bitboard of `source` (rank = popcounts of the lower bits, elementwise) and
+    handled `SAMPLE_CHUNK` at a time, each chunk gathering its cells' mask rows and bits and
+    drawing their rows into a table by rank; one dense pass then reads each source cell's row
+    from the table (a gather, not a scatter). The trip count is the batch's largest under
+    `vmap_games`. The rows are those of sampling every cell with the same bits."""
+    cells = source.shape[-1]
+    k = SAMPLE_CHUNK
+    nwords = -(-cells // 32)
+    src = jnp.pad(source.astype(_U), (0, nwords * 32 - cells)).reshape(nwords, 32)
+    lane = jnp.arange(32, dtype=_U)
+    src_words = jnp.sum(src << lane, axis=-1, dtype=_U)
+    pc = jax.lax.population_count(src_words).astype(jnp.int32)
+    incl = jnp.cumsum(pc)
+    excl = incl - pc
+    total = incl[-1]
+    packed_in = cell_mask.dtype == _U
+    if bits is None:
+        bits = jax.random.bits(key, (cells,), _U)
+    trips = (batch_max(total) + k - 1) // k
+    slots = -(-cells // k) * k  # room for every cell's row, by rank
+
+    def body(j, table):
+        r = j * k + jnp.arange(k, dtype=jnp.int32)
+        w = jnp.minimum(jnp.sum(incl[None, :] <= r[:, None], axis=1), nwords - 1)
+        bit = _select_bit(src_words[w], r - excl[w])
+        cell = jnp.minimum(w * 32 + bit, cells - 1)
+        rowmask = cell_mask[cell]
+        words = rowmask if packed_in else pack_mask(rowmask)
+        drawn = _draw(words[:, 0], words[:, 1], words[:, 2], bits[cell])
+        return jax.lax.dynamic_update_slice(table, drawn, (j * k,))
+
+    table = jax.lax.fori_loop(0, trips, body, jnp.zeros((slots,), _U))
+    # Rank of each cell among the source cells: popcount of the source bits below it.
+    below = jax.lax.population_count(src_words[:, None] & ((_U(1) << lane) - 1))
+    rank = (excl[:, None] + below.astype(jnp.int32)).reshape(-1)[:cells]
+    packed = jnp.where(source, table[jnp.minimum(rank, slots - 1)], 0)
+    return _unpack_rows(packed)
 
 
 # Bit offsets and field masks of the 7 components in a packed row (3+2+2+2+2+3+6 bits).

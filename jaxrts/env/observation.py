@@ -24,6 +24,7 @@ by pending MOVE/PRODUCE assignments of either player: what filtered masks exclud
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from jaxrts.env.state import ATTACK, HARVEST, MOVE, PRODUCE, RETURN, GameParams, GameState
@@ -219,29 +220,71 @@ def observe(params: GameParams, state: GameState, player, *, encoding: str = "st
     one-hot (player 0's are bit-identical to Java's; player 1's too except the neutral owner).
     """
     _check_encoding(encoding)
+    if encoding == "standard":
+        return _observe_standard(params, state, jnp.asarray(player, jnp.int32), terrain_planes,
+                                 reserved_channel, pad_as_wall)
     c = _cells(params, state)
     hp_, wp = params.padded_height, params.padded_width
     player = jnp.asarray(player, jnp.int32)
     keep = c["on_board"] | pad_as_wall  # cells that get an encoding at all (else all zero)
     wall = c["wall"] | (pad_as_wall & ~c["on_board"])
-    if encoding == "standard":
-        dt = jnp.uint8
-        action = jnp.where(c["busy"], state.action_type[c["slot"]].astype(jnp.int32), 0)
-        planes = (_one_hot(jnp.clip(c["hp"], 0, 4), 5)
-                  + _one_hot(jnp.clip(c["resources"], 0, 4), 5)
-                  + _one_hot(_relative_owner(c["owner"], player), 3)
-                  + _one_hot(c["unit_type"] + 1, NUM_TYPES + 1)
-                  + _one_hot(action, 6))
-        if terrain_planes:
-            planes += [~wall, wall]
-    else:
-        dt = jnp.float32
-        planes = _extended_planes(params, state, c, player, wall)
+    planes = _extended_planes(params, state, c, player, wall)
     if reserved_channel:
         planes.append(reserved_cells(params, state))
     planes = [jnp.where(keep, p, jnp.zeros((), p.dtype)) for p in planes]
-    out = _emit(planes, dt)
+    out = _emit(planes, jnp.float32)
     return out.reshape(hp_, wp, out.shape[-1])
+
+
+# The standard encoding from one word per cell: the cell's features as small fields, then each
+# channel is one compare of one field (a single 29-wide elementwise pass over a materialised
+# word, instead of a gather per feature per cell and a plane per channel).
+_F_HP, _F_RES, _F_OWNER, _F_TYPE, _F_ACTION, _F_WALL, _F_RESERVED = 0, 3, 6, 8, 12, 15, 16
+
+
+def _standard_specs(terrain_planes: bool, reserved_channel: bool):
+    """Per channel `(shift, field mask, value)`: the channel is 1 where `(word >> shift) & mask
+    == value`."""
+    specs = ([(_F_HP, 7, i) for i in range(5)] + [(_F_RES, 7, i) for i in range(5)]
+             + [(_F_OWNER, 3, i) for i in range(3)]
+             + [(_F_TYPE, 15, i) for i in range(NUM_TYPES + 1)]
+             + [(_F_ACTION, 7, i) for i in range(6)])
+    if terrain_planes:
+        specs += [(_F_WALL, 1, 0), (_F_WALL, 1, 1)]
+    if reserved_channel:
+        specs += [(_F_RESERVED, 1, 1)]
+    return specs
+
+
+def _observe_standard(params: GameParams, state: GameState, player, terrain_planes: bool,
+                      reserved_channel: bool, pad_as_wall: bool):
+    hp_, wp = params.padded_height, params.padded_width
+    cells = hp_ * wp
+    i32 = jnp.int32
+    owner = state.owner.astype(i32)
+    rel = jnp.where(owner < 0, 0, jnp.where(owner == player, 1, 2))
+    action = jnp.where(state.busy, state.action_type.astype(i32), 0)
+    per_slot = (jnp.clip(state.hp.astype(i32), 0, 4)
+                | (jnp.clip(state.resources.astype(i32), 0, 4) << _F_RES)
+                | (rel << _F_OWNER) | ((state.unit_type.astype(i32) + 1) << _F_TYPE)
+                | (action << _F_ACTION))
+    slot = state.occupancy.astype(i32)
+    word = jnp.where(slot >= 0, per_slot[jnp.maximum(slot, 0)], 0)
+    yy, xx = jnp.divmod(jnp.arange(cells, dtype=i32), wp)
+    on_board = (xx < params.width) & (yy < params.height)
+    wall = ((params.terrain.reshape(-1) != 0) & on_board) | (pad_as_wall & ~on_board)
+    word = word | (wall.astype(i32) << _F_WALL)
+    if reserved_channel:
+        word = word | (reserved_cells(params, state).astype(i32) << _F_RESERVED)
+    word = jnp.where(on_board | pad_as_wall, word, -1)  # -1: a cell without any encoding
+    word = jax.lax.optimization_barrier(word)
+    specs = _standard_specs(terrain_planes, reserved_channel)
+    shift = jnp.array([s for s, _, _ in specs], i32)
+    fmask = jnp.array([m for _, m, _ in specs], i32)
+    value = jnp.array([v for _, _, v in specs], i32)
+    w = word[:, None]
+    out = (((w >> shift) & fmask) == value) & (w >= 0)
+    return out.astype(jnp.uint8).reshape(hp_, wp, len(specs))
 
 
 def _extended_planes(params: GameParams, state: GameState, c, player, wall):
