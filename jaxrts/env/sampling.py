@@ -50,7 +50,8 @@ def hash_bits(seed, shape):
     indices mixed with a per-call uint32 `seed` by Wellons' `lowbias32` (a bijection of uint32,
     so distinct counters never collide within a call).
 
-    About five times cheaper than `jax.random.bits` (Threefry-2x32, 20 rounds) on CPU, which
+    Over ten times cheaper than `jax.random.bits` (Threefry-2x32) on CPU (0.3 vs 4.9 ms for
+    2 x 1024 x 256 uint32, measured under load), which
     otherwise dominates a batched step fed fresh random rows. It plays the part numpy's PCG64
     plays for the Java side of the benchmarks: statistically uniform input, not a generator for
     research (policies sample with `jax.random`). Advance `seed` every call, e.g. with the step
