@@ -173,10 +173,10 @@ def register_checkpoint_loader(fn: Callable) -> Callable:
 
 
 def _load_checkpoint(spec, deterministic: bool) -> JaxAgent:
-    from jaxrts.tournament.config import checkpoint_config_file
+    from jaxrts.train.checkpoint import run_config_file
 
     path = Path(spec.path)
-    cfg_file = checkpoint_config_file(path)
+    cfg_file = run_config_file(path)
     if cfg_file is None:
         raise AgentError(f"agent {spec.name!r}: checkpoint {path} has no config.json")
     try:

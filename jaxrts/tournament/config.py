@@ -121,18 +121,6 @@ def _fail(field: str, msg: str):
     raise ConfigError(f"{field}: {msg}")
 
 
-def checkpoint_config_file(path: Path) -> Path | None:
-    """The training run's `config.json` for a checkpoint agent's `path`: a run directory's own,
-    or, for one checkpoint of a run (`<run>/checkpoints/update_<n>/`, which holds `meta.json`),
-    its run's; None if neither exists."""
-    path = Path(path)
-    if (path / "config.json").is_file():
-        return path / "config.json"
-    if (path / "meta.json").is_file() and (path.parent.parent / "config.json").is_file():
-        return path.parent.parent / "config.json"
-    return None
-
-
 def _agent(i: int, raw: Any, known_jax: Sequence[str] | None,
            known_java: Sequence[str] | None, base: Path) -> AgentSpec:
     where = f"agents[{i}]"
@@ -162,7 +150,9 @@ def _agent(i: int, raw: Any, known_jax: Sequence[str] | None,
             p = (base / p) if (base / p).exists() else p
         if not p.exists():
             _fail(f"{where}.path", f"checkpoint {path!r} does not exist")
-        if checkpoint_config_file(p) is None:
+        from jaxrts.train.checkpoint import run_config_file  # noqa: PLC0415 - keeps config jax-free
+
+        if run_config_file(p) is None:
             _fail(f"{where}.path", f"checkpoint {path!r} has no config.json (it tells the "
                                    "architecture and the observation): name a training run's "
                                    "directory or one of its checkpoints/update_<n> folders")

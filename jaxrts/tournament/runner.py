@@ -387,8 +387,10 @@ def _action_capacity(params, agents, player):
 def _pad_action(action, capacity):
     import jax.numpy as jnp
 
-    from jaxrts.env.state import ActionList
+    from jaxrts.env.state import ActionList, AgentRows
 
+    if isinstance(action, AgentRows):  # one dtype, so the lax.switch branches of any agents agree
+        return AgentRows(action.rows.astype(jnp.int32))
     if not isinstance(action, ActionList):
         return action
     n = action.unit.shape[0]

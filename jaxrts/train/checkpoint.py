@@ -52,7 +52,8 @@ def checkpoint_dir(run_dir: str | Path) -> Path:
     return Path(run_dir) / "checkpoints"
 
 
-def _leaf_spec(tree) -> list[list]:
+def leaf_spec(tree) -> list[list]:
+    """`[tree path, shape, dtype]` of every leaf: the layout a checkpoint must match."""
     paths_leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
     return [[jax.tree_util.keystr(p), [int(d) for d in _shape(x)], str(_dtype(x))] for p, x in paths_leaves]
 
@@ -72,6 +73,26 @@ def _checksums(root: Path) -> dict[str, str]:
     return out
 
 
+def corrupt_files(path: str | Path, meta: dict) -> list[str]:
+    """Files under checkpoint `path`'s `state/` that are missing, extra, or whose SHA-256
+    differs from the one `meta.json` recorded (empty: the files are intact)."""
+    state_dir = Path(path) / STATE_DIR
+    sums = _checksums(state_dir) if state_dir.is_dir() else {}
+    saved = meta["checksums"]
+    return sorted(set(sums) ^ set(saved)) + sorted(k for k in set(sums) & set(saved) if sums[k] != saved[k])
+
+
+def run_config_file(path: str | Path) -> Path | None:
+    """The training run's `config.json` for `path`: a run directory's own or, for one checkpoint
+    of a run (`<run>/checkpoints/update_<n>/`, which holds meta.json), its run's; None if neither."""
+    path = Path(path)
+    if (path / "config.json").is_file():
+        return path / "config.json"
+    if (path / META_FILE).is_file() and (path.parent.parent / "config.json").is_file():
+        return path.parent.parent / "config.json"
+    return None
+
+
 def save(run_dir: str | Path, update: int, state, config: TrainConfig, host: dict | None = None,
          keep: int = 3) -> Path:
     """Write the checkpoint of `state` after `update` updates; keep the newest `keep`."""
@@ -87,7 +108,7 @@ def save(run_dir: str | Path, update: int, state, config: TrainConfig, host: dic
     ckpt.save((path / STATE_DIR).absolute(), {f"{i:06d}": x for i, x in enumerate(leaves)})
     ckpt.wait_until_finished()
     meta = {"format": FORMAT, "update": int(update), "config": to_dict(config),
-            "leaves": _leaf_spec(state), "host": host or {}, "checksums": _checksums(path / STATE_DIR)}
+            "leaves": leaf_spec(state), "host": host or {}, "checksums": _checksums(path / STATE_DIR)}
     tmp = path / (META_FILE + ".tmp")
     tmp.write_text(json.dumps(meta, indent=1, sort_keys=True))
     tmp.rename(path / META_FILE)
@@ -148,7 +169,7 @@ def restore(path: str | Path, template, config: TrainConfig) -> tuple[Any, dict]
     conflicts = config_conflicts(saved_config, config)
     if conflicts:
         raise CheckpointError(f"checkpoint {path} belongs to an incompatible run: " + "; ".join(conflicts))
-    spec = _leaf_spec(template)
+    spec = leaf_spec(template)
     if meta["leaves"] != spec:
         diff = [f"{s[0]} {s[1]} {s[2]} != {t[0]} {t[1]} {t[2]}"
                 for s, t in zip(meta["leaves"], spec) if s != t][:5]
@@ -156,10 +177,8 @@ def restore(path: str | Path, template, config: TrainConfig) -> tuple[Any, dict]
             diff.insert(0, f"{len(meta['leaves'])} leaves saved, {len(spec)} expected")
         raise CheckpointError(f"checkpoint {path}: state layout differs from this run's: " + "; ".join(diff))
     state_dir = path / STATE_DIR
-    sums = _checksums(state_dir) if state_dir.is_dir() else {}
-    if sums != meta["checksums"]:
-        bad = sorted(set(sums) ^ set(meta["checksums"])) + sorted(
-            k for k in set(sums) & set(meta["checksums"]) if sums[k] != meta["checksums"][k])
+    bad = corrupt_files(path, meta)
+    if bad:
         raise CheckpointError(f"checkpoint {path}: corrupt or incomplete files: {', '.join(bad[:5])}")
     treedef = jax.tree.structure(template)
     leaves_t = jax.tree.leaves(template)

@@ -81,8 +81,8 @@ def resolve_checkpoint(path: str | Path) -> tuple[Path, Path | None]:
     if not path.exists():
         _refuse(f"checkpoint {path}: does not exist")
     if (path / ckpt.META_FILE).is_file():
-        run_dir = path.parent.parent
-        return path, (run_dir if (run_dir / CONFIG_FILE).is_file() else None)
+        config_file = ckpt.run_config_file(path)
+        return path, (config_file.parent if config_file is not None else None)
     if (path / CONFIG_FILE).is_file():
         last = ckpt.latest(path)
         if last is None:
@@ -261,7 +261,7 @@ def _param_leaves(path: Path, meta: dict, template) -> list[int]:
     if not saved:
         _refuse(f"checkpoint {path}: {ckpt.META_FILE} field leaves has no network parameters "
                 f"(no leaf under {_PREFIX})")
-    spec = [[_PREFIX + p, shape, dtype] for p, shape, dtype in ckpt._leaf_spec(template)]
+    spec = [[_PREFIX + p, shape, dtype] for p, shape, dtype in ckpt.leaf_spec(template)]
     got = [s for _, s in saved]
     if got != spec:
         diff = [f"{s[0]} {s[1]} {s[2]} (saved) != {t[1]} {t[2]} (rebuilt)"
@@ -274,11 +274,8 @@ def _param_leaves(path: Path, meta: dict, template) -> list[int]:
 
 
 def _check_files(path: Path, meta: dict) -> None:
-    state_dir = path / ckpt.STATE_DIR
-    sums = ckpt._checksums(state_dir) if state_dir.is_dir() else {}
-    if sums != meta["checksums"]:
-        bad = sorted(set(sums) ^ set(meta["checksums"])) + sorted(
-            k for k in set(sums) & set(meta["checksums"]) if sums[k] != meta["checksums"][k])
+    bad = ckpt.corrupt_files(path, meta)
+    if bad:
         _refuse(f"checkpoint {path}: corrupt or incomplete files: {', '.join(bad[:5])}")
 
 
