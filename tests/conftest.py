@@ -62,6 +62,7 @@ _COSTLIEST_FIRST = (
     "tests/agents/test_bot_parity.py",  # 700 s
     "tests/train/test_trainer.py",  # 390 s
     "tests/nets/test_shapes.py",  # 300 s
+    "tests/train/test_policy.py",  # 300 s
     "tests/train/test_ppo.py",  # 240 s
     "tests/env/test_gym_bridge.py",  # 240 s
     "tests/env/test_masks.py",  # 220 s
