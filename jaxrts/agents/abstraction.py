@@ -103,19 +103,22 @@ class Orders:
                       tx=sel(tx, self.tx), ty=sel(ty, self.ty), utype=sel(utype, self.utype))
 
 
-def apply_orders(state: GameState, bs: BotState, orders: Orders) -> BotState:
+def apply_orders(state: GameState, bs: BotState, orders: Orders, urank=None) -> BotState:
     """The `actions.put(unit, action)` calls of one `getAction`: a unit with an entry keeps its
-    position; new entries are appended in call order (phase, then unit order)."""
+    position; new entries are appended in call order (phase, then unit order). `urank`: the
+    slots' unit-list positions (`primitives.unit_rank`), if the caller has them."""
     ckey = state.creation_key
+    n = state.alive.shape[0]
+    if urank is None:
+        urank = P.unit_rank(state)[0]
     put = orders.put & state.alive
     present = (bs.seq >= 0) & (bs.unit_key == ckey)
     new = put & ~present
-    order_key = jnp.where(new, orders.phase * (1 << 26) + ckey, P.BIG)
-    rank = jnp.argsort(jnp.argsort(order_key)).astype(jnp.int32)
+    # (phase, unit-list position) as one small key, so the sort packs (primitives.argsort_valid).
+    rank = P.positions(P.argsort_valid(orders.phase * n + urank, new))
     seq = jnp.where(new, bs.next_seq + rank, jnp.where(put, bs.seq, bs.seq))
     tgt, base = orders.target, orders.base
     x, y = P.unit_xy(state)
-    n = state.alive.shape[0]
     ts, bsl = jnp.clip(tgt, 0, n - 1), jnp.clip(base, 0, n - 1)
     harvest = orders.kind == AA_HARVEST
 
@@ -148,10 +151,10 @@ def completed(params: GameParams, state: GameState, bs: BotState):
         True)
 
 
-def translate(params: GameParams, state: GameState, bs: BotState, player):
+def translate(params: GameParams, state: GameState, bs: BotState, player, urank=None):
     """Java `translateActions(player, gs)`: returns `(ActionList, BotState)`; the list holds the
     accepted desires in table order, then NONE(10) for every other free own unit in unit order
-    (capacity `params.num_slots`)."""
+    (capacity `params.num_slots`). `urank`: as in `apply_orders`."""
     n = params.num_slots
     size = state.occupancy.shape[0]
     utt = params.utt
@@ -247,9 +250,11 @@ def translate(params: GameParams, state: GameState, bs: BotState, player):
     accepted = order >= 0
     fill = own & ~state.busy & ~accepted
     # List order: accepted desires in execution order, then the NONE fills in unit order.
-    key = jnp.where(accepted, order, jnp.where(fill, n + state.creation_key, P.BIG))
-    slots = jnp.argsort(key).astype(jnp.int32)
-    used = key[slots] < P.BIG
+    if urank is None:
+        urank = P.unit_rank(state)[0]
+    listed = accepted | fill
+    slots = P.argsort_valid(jnp.where(accepted, order, n + urank), listed)
+    used = listed[slots]
     fill_s = fill[slots]
     actions = ActionList(
         unit=jnp.where(used, slots, -1),

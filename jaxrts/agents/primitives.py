@@ -1,17 +1,20 @@
 """Shared engine queries of the scripted bots (spec microrts-bots.md §7, P1–P11), vectorised.
 
 Every tie a Java bot breaks is broken by unit-list order (`pgs.units`), which is the ascending
-`creation_key` of the alive slots; `first_min` is the one place that rule lives. Cells are the
+`creation_key` of the alive slots; `first_min` states that rule (`first_min_ranked` and
+`nearest_unit` are its fast forms, tested against it). Cells are the
 padded flat index `y*Wp + x` (as `GameState.occupancy`); padded cells hold terrain 1 and so are
 never free.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from jaxrts.env import issue as issue_lib
 from jaxrts.env import rules
+from jaxrts.env.batching import batch_any
 from jaxrts.env.state import DIR_DX, DIR_DY, MOVE, PRODUCE, GameParams, GameState
 from jaxrts.env.units import RESOURCE
 
@@ -32,29 +35,80 @@ def unit_xy(state: GameState):
     return state.x.astype(jnp.int32), state.y.astype(jnp.int32)
 
 
-def d1_matrix(state: GameState):
-    """`(N, N)` Manhattan distances between every pair of slots (row = from, column = to)."""
-    x, y = unit_xy(state)
-    return jnp.abs(x[:, None] - x[None, :]) + jnp.abs(y[:, None] - y[None, :])
+def argsort_valid(key, valid):
+    """The slots ordered by `key` ascending among `valid` (ties by slot index), then the invalid
+    slots in index order: `argsort(where(valid, key, BIG))` with a stable sort.
+
+    Why not plain `argsort`: XLA:CPU sorts a (key, index) pair through a comparator call per
+    comparison, about three times slower than a single int32 sort, and the bots sort every
+    cycle. So the valid keys are rebased on their minimum and packed as `key * n + index` into
+    one int32 sort whenever the batch's largest rebased key allows it (unit creation keys and
+    issue sequences grow slowly: the packed path holds for games far beyond any map's cap); the
+    plain argsort is the exact fallback, taken by a real `cond` (the predicate is batch-wide)."""
+    n = key.shape[-1]
+    lim = BIG // n - 1  # the sentinel of invalid slots; valid rebased keys stay below it
+    base = jnp.min(jnp.where(valid, key, BIG), axis=-1, keepdims=True)
+    rel = jnp.where(valid, key - base, 0)
+    fits = ~batch_any(jnp.any(valid & (rel >= lim)))
+    idx = jnp.arange(n, dtype=jnp.int32)
+
+    def packed(_):
+        return (jnp.sort(jnp.where(valid, rel, lim) * n + idx, axis=-1) % n).astype(jnp.int32)
+
+    def general(_):
+        return jnp.argsort(jnp.where(valid, key, BIG), axis=-1, stable=True).astype(jnp.int32)
+
+    return jax.lax.cond(fits, packed, general, None)
+
+
+def positions(order):
+    """The inverse permutation of `order` (each slot's position in it)."""
+    n = order.shape[-1]
+    return jnp.zeros((n,), jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))
 
 
 def unit_rank(state: GameState):
     """Each slot's position in the unit list (ascending creation key among alive slots; dead
     slots after them) and the slots in that order."""
-    n = state.alive.shape[0]
-    order = jnp.argsort(jnp.where(state.alive, state.creation_key, BIG)).astype(jnp.int32)
-    return jnp.zeros((n,), jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32)), order
+    order = argsort_valid(state.creation_key, state.alive)
+    return positions(order), order
 
 
-def first_min_ranked(valid, value, rank):
-    """`first_min` with ties broken by a precomputed unit-list `rank` (0..N-1), in one pass:
-    the key `value * N + rank` is unique per slot. `value` must be small and non-negative (board
-    distances). Returns `(index, exists, value)`."""
+def first_min_ranked(valid, value, rank, order):
+    """`first_min` with ties broken by a precomputed unit-list `rank` (0..N-1; `order` its
+    inverse, from `unit_rank`), in one pass: the key `value * N + rank` is unique per slot, so
+    one `min` (a plain reduction; an `argmin` is a far slower two-operand one on XLA:CPU) finds
+    both the value and, through `order`, the slot. `value` must be small and non-negative
+    (board distances). Returns `(index, exists, value)`."""
     n = valid.shape[-1]
-    key = jnp.where(valid, value * n + rank, BIG)
-    idx = jnp.argmin(key, axis=-1).astype(jnp.int32)
-    kmin = jnp.min(key, axis=-1)
-    return idx, kmin < BIG, kmin // n
+    kmin = jnp.min(jnp.where(valid, value * n + rank, BIG), axis=-1)
+    return order[kmin % n], kmin < BIG, kmin // n
+
+
+def nearest_unit(params: GameParams, state: GameState, target, rank, order):
+    """For every slot, the nearest `target` unit by Manhattan distance from the slot's cell,
+    ties to the earliest in unit order: Java's `closest` scans over `pgs.units`, i.e.
+    `first_min_ranked` over the `(N, N)` distance matrix, without building it.
+
+    Each alive unit has a cell of its own, so the candidates are a grid of `rank`s (`inf` where
+    no target stands) and the query is a min-plus distance transform of that grid with the key
+    `d1 * N + rank`: `|dy| * N` along columns, then `|dx| * N` along rows, O(H*W*(H+W)) work
+    instead of O(N^2) = O(H^2*W^2). Returns `(slot, exists, distance)` per slot (meaningful for
+    alive slots)."""
+    hp, wp = params.padded_height, params.padded_width
+    n = state.alive.shape[0]
+    inf = 1 << 30  # inf + the largest offset stays below 2^31
+    x, y = unit_xy(state)
+    cell = jnp.clip(y * wp + x, 0, hp * wp - 1)
+    grid = jnp.full((hp * wp,), inf, jnp.int32).at[jnp.where(target, cell, hp * wp)].set(
+        rank, mode="drop").reshape(hp, wp)
+    ay, ax = jnp.arange(hp, dtype=jnp.int32), jnp.arange(wp, dtype=jnp.int32)
+    dy = jnp.abs(ay[:, None] - ay[None, :]) * n
+    dx = jnp.abs(ax[:, None] - ax[None, :]) * n
+    col = jnp.min(grid[None, :, :] + dy[:, :, None], axis=1)  # [y, x] over y'
+    field = jnp.min(col[:, None, :] + dx[None, :, :], axis=2)  # [y, x] over x'
+    key = field.reshape(-1)[cell]
+    return order[key % n], key < inf, key // n
 
 
 def rank_within(mask, order):

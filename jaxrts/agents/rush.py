@@ -43,15 +43,18 @@ class Ctx:
         self.can_harvest = rules.by_type(utt.can_harvest, self.ut)
         self.cost = utt.cost
         self.ckey = state.creation_key
-        self.d1 = P.d1_matrix(state)
         self.unit_rank, self.order = P.unit_rank(state)
-        r = self.unit_rank[None, :]
-        self.closest_enemy, self.has_enemy, self.enemy_dist = P.first_min_ranked(
-            self.enemy[None, :], self.d1, r)
-        resource = state.alive & (self.ut == RESOURCE)
-        self.closest_res, self.has_res, _ = P.first_min_ranked(resource[None, :], self.d1, r)
+        near = functools.partial(P.nearest_unit, params, state, rank=self.unit_rank,
+                                 order=self.order)
+        self.closest_enemy, self.has_enemy, self.enemy_dist = near(self.enemy)
+        self.closest_res, self.has_res, _ = near(state.alive & (self.ut == RESOURCE))
         stockpile = self.own & rules.by_type(utt.is_stockpile, self.ut)
-        self.closest_base, self.has_base, _ = P.first_min_ranked(stockpile[None, :], self.d1, r)
+        self.closest_base, self.has_base, _ = near(stockpile)
+
+    def d1_to(self, slot):
+        """Manhattan distance from every slot to the unit in `slot`."""
+        x, y = P.unit_xy(self.state)
+        return jnp.abs(x - x[slot]) + jnp.abs(y - y[slot])
 
     def count(self, mask):
         return jnp.sum(mask).astype(jnp.int32)
@@ -105,7 +108,7 @@ def melee_orders(ctx: Ctx, orders: Orders, mask, phase, mode) -> Orders:
     base = ctx.own & (ctx.ut == BASE)
     # The last own Base in unit order.
     last_base = jnp.argmax(jnp.where(base, ctx.ckey, -1)).astype(jnp.int32)
-    mybase = jnp.where(jnp.any(base), ctx.d1[:, last_base], 0)
+    mybase = jnp.where(jnp.any(base), ctx.d1_to(last_base), 0)
     near = (ctx.enemy_dist < half) | (mybase < half)
     attack = ctx.has_enemy & jnp.where(mode == MELEE_DEFENSE, near, True)
     clear = jnp.where(mode == MELEE_RUSH, False, ~attack)
@@ -227,8 +230,8 @@ def scripted_policy(spec: BotSpec, key, params: GameParams, state: GameState, bs
         lambda a, b, c: jnp.where(fam == FAMILY_WORKER, a, jnp.where(fam == FAMILY_UNIT, b, c)),
         w_orders, u_orders, none)
     flag = jnp.where(fam == FAMILY_WORKER, flag, bs.flag)
-    bs = apply_orders(state, bs, orders).replace(flag=flag)
-    return translate(params, state, bs, player)
+    bs = apply_orders(state, bs, orders, ctx.unit_rank).replace(flag=flag)
+    return translate(params, state, bs, player, ctx.unit_rank)
 
 
 def make_policy(spec: BotSpec):

@@ -178,7 +178,7 @@ def test_ranked_queries_agree_with_first_min():
         valid = jnp.asarray(alive & (rng.random((n, n)) < 0.3))
         value = jnp.asarray(rng.integers(0, 6, (n, n)))
         a = primitives.first_min(valid, value, jnp.asarray(ckey)[None, :])
-        b = primitives.first_min_ranked(valid, value, rank[None, :])
+        b = primitives.first_min_ranked(valid, value, rank[None, :], order)
         ex = np.asarray(a[1])
         assert np.array_equal(ex, np.asarray(b[1]))
         assert np.array_equal(np.asarray(a[0])[ex], np.asarray(b[0])[ex])
@@ -187,3 +187,46 @@ def test_ranked_queries_agree_with_first_min():
         within = np.asarray(primitives.rank_within(jnp.asarray(mask), order))
         expect = {s: i for i, s in enumerate(sorted(np.nonzero(mask)[0], key=lambda s: ckey[s]))}
         assert all(within[s] == r for s, r in expect.items())
+
+
+def test_argsort_valid_is_a_stable_masked_argsort():
+    """The packed single-key sort and its exact fallback (keys too far apart to pack) both equal
+    a stable argsort of `where(valid, key, BIG)`, ties included."""
+    rng = np.random.default_rng(1)
+    n = 64
+    for spread in (50, 10**9):  # packed path; fallback path
+        for _ in range(10):
+            key = rng.integers(0, spread, n)
+            key[rng.integers(0, n, 8)] = key[0]  # ties
+            valid = rng.random(n) < 0.6
+            got = np.asarray(primitives.argsort_valid(jnp.asarray(key, jnp.int32),
+                                                      jnp.asarray(valid)))
+            want = np.argsort(np.where(valid, key, np.iinfo(np.int32).max), kind="stable")
+            assert np.array_equal(got, want), (spread, key, valid)
+
+
+def test_nearest_unit_equals_first_min_over_distances(params8):
+    """The distance-transform nearest-unit query equals Java's scan (`first_min` over the
+    Manhattan distances from each unit, ties by unit order) on random boards, ties included."""
+    rng = np.random.default_rng(2)
+    n = params8.num_slots
+    h, w = int(params8.height), int(params8.width)
+    for _ in range(30):
+        alive = rng.random(n) < 0.4
+        cells = rng.permutation(h * w)[:n]  # one unit per cell
+        state = type("S", (), {})()
+        state.alive = jnp.asarray(alive)
+        state.x = jnp.asarray(cells % w, jnp.int8)
+        state.y = jnp.asarray(cells // w, jnp.int8)
+        state.creation_key = jnp.asarray(rng.permutation(3 * n)[:n], jnp.int32)
+        target = alive & (rng.random(n) < 0.3)
+        rank, order = primitives.unit_rank(state)
+        got = primitives.nearest_unit(params8, state, jnp.asarray(target), rank, order)
+        x, y = cells % w, cells // w
+        d1 = np.abs(x[:, None] - x[None, :]) + np.abs(y[:, None] - y[None, :])
+        want = primitives.first_min(jnp.asarray(np.broadcast_to(target, (n, n))),
+                                    jnp.asarray(d1), state.creation_key[None, :])
+        ex = np.asarray(want[1])
+        assert np.array_equal(np.asarray(got[1]), ex)
+        for a, b in ((got[0], want[0]), (got[2], want[2])):
+            assert np.array_equal(np.asarray(a)[alive & ex], np.asarray(b)[alive & ex])
