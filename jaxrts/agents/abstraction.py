@@ -175,43 +175,53 @@ def translate(params: GameParams, state: GameState, bs: BotState, player, urank=
     pend_pos, pend_cost = P.reservations(params, state)
     terrain = params.terrain.reshape(-1)
 
+    # Everything about an entry's translation that does not depend on its predecessors'
+    # reservations, for all slots at once (the loop below then reads one row per unit).
+    kind = bs.kind.astype(jnp.int32)
+    arange_ = rules.by_type(utt.attack_range, ut)
+    carrying = state.resources > 0
+    tslot = jnp.clip(bs.target, 0, n - 1)
+    # Where to go and how close: Attack the target's live cell within attack range; Harvest
+    # next to the resource (or the base when carrying); Build next to the site; Move onto it.
+    to_target = kind == AA_ATTACK
+    to_base = (kind == AA_HARVEST) & carrying
+    gx = jnp.where(to_target, x[tslot], jnp.where(to_base, bs.bx, bs.tx))
+    gy = jnp.where(to_target, y[tslot], jnp.where(to_base, bs.by, bs.ty))
+    grange = jnp.select([kind == AA_ATTACK, kind == AA_MOVE], [arange_, 0], 1)
+    in_range = (gx - x) * (gx - x) + (gy - y) * (gy - y) <= arange_ * arange_
+    attack_now = (kind == AA_ATTACK) & in_range
+    wants_path = ((kind == AA_MOVE) | (kind == AA_HARVEST) | (kind == AA_BUILD)
+                  | ((kind == AA_ATTACK) & ~in_range))
+    adj_dir = P.neighbour_direction(x, y, gx, gy)
+    utype = bs.utype.astype(jnp.int32)
+    train_dir = P.train_directions(params, state, utype, ~blocked0, player)
+    # The concrete action when no path step is taken (type -1: null); a found step is a MOVE.
+    alt_type = jnp.select(
+        [attack_now, (kind == AA_HARVEST) & (adj_dir >= 0), (kind == AA_BUILD) & (adj_dir >= 0),
+         (kind == AA_TRAIN) & (train_dir >= 0)],
+        [ATTACK, jnp.where(carrying, RETURN, HARVEST), PRODUCE, PRODUCE], -1)
+    alt_dir = jnp.where(kind == AA_TRAIN, train_dir, adj_dir)
+    table = jnp.stack([x, y, gx, gy, grange, wants_path.astype(jnp.int32), alt_type, alt_dir,
+                       utype, (kind == AA_TRAIN).astype(jnp.int32)], axis=-1)
+    count = jnp.sum(execs).astype(jnp.int32)
+    exec_order = P.argsort_valid(bs.seq, execs)  # table order of the units that execute
+
     def body(i, carry):
-        remaining, ru, pa_pos, pa_cost, out, train_done = carry
-        s = jnp.argmin(jnp.where(remaining, bs.seq, P.BIG)).astype(jnp.int32)
-        active = remaining[s]
-        remaining = remaining.at[s].set(False)
-        kind = bs.kind[s].astype(jnp.int32)
-        ux, uy, u_t = x[s], y[s], ut[s]
-        rng = rules.by_type(utt.attack_range, u_t)
-        carrying = state.resources[s] > 0
-        tslot = jnp.clip(bs.target[s], 0, n - 1)
-        # Where to go and how close: Attack the target's live cell within attack range; Harvest
-        # next to the resource (or the base when carrying); Build next to the site; Move onto it.
-        gx = jnp.select([kind == AA_ATTACK, (kind == AA_HARVEST) & carrying],
-                        [x[tslot], bs.bx[s]], bs.tx[s])
-        gy = jnp.select([kind == AA_ATTACK, (kind == AA_HARVEST) & carrying],
-                        [y[tslot], bs.by[s]], bs.ty[s])
-        grange = jnp.select([kind == AA_ATTACK, kind == AA_MOVE], [rng, 0], 1)
-        in_range = (gx - ux) * (gx - ux) + (gy - uy) * (gy - uy) <= rng * rng
-        attack_now = (kind == AA_ATTACK) & in_range
-        pathing = active & ((kind == AA_MOVE) | (kind == AA_HARVEST) | (kind == AA_BUILD)
-                            | ((kind == AA_ATTACK) & ~in_range))
-        step_dir, _ = astar(params, blocked0 | ru, ux, uy, gx, gy, grange, pathing)
-        adj_dir = P.neighbour_direction(ux, uy, gx, gy)
-        train_dir = P.train_direction(params, state, s, bs.utype[s].astype(jnp.int32),
-                                      ~blocked0)
+        ru, pa_pos, pa_cost, out, train_done = carry
+        active = i < count
+        s = exec_order[jnp.minimum(i, n - 1)]
+        row = table[s]
+        ux, uy, tgx, tgy, trange, tpath, ttype, tdir, tutype, is_train = (
+            row[k] for k in range(table.shape[-1]))
+        pathing = active & (tpath > 0)
+        step_dir, _ = astar(params, blocked0 | ru, ux, uy, tgx, tgy, trange, pathing)
         moves = pathing & (step_dir >= 0)
-        # The concrete action (type -1: null).
-        atype = jnp.select(
-            [attack_now, moves, (kind == AA_HARVEST) & (adj_dir >= 0),
-             (kind == AA_BUILD) & (adj_dir >= 0), (kind == AA_TRAIN) & (train_dir >= 0)],
-            [ATTACK, MOVE, jnp.where(carrying, RETURN, HARVEST), PRODUCE, PRODUCE], -1)
-        atype = jnp.where(active, atype, -1)
-        adir = jnp.select([atype == MOVE, kind == AA_TRAIN], [step_dir, train_dir], adj_dir)
+        atype = jnp.where(active, jnp.where(moves, MOVE, ttype), -1)
+        adir = jnp.where(moves, step_dir, tdir)
         act = Act(action_type=atype, direction=jnp.maximum(adir, 0),
-                  produce_type=jnp.where(atype == PRODUCE, bs.utype[s].astype(jnp.int32), 0),
-                  target_x=jnp.where(atype == ATTACK, gx, 0),
-                  target_y=jnp.where(atype == ATTACK, gy, 0), duration=jnp.int32(0))
+                  produce_type=jnp.where(atype == PRODUCE, tutype, 0),
+                  target_x=jnp.where(atype == ATTACK, tgx, 0),
+                  target_y=jnp.where(atype == ATTACK, tgy, 0), duration=jnp.int32(0))
         pos = rules.reserved_position(params, ux, uy, act)
         cost = rules.reserved_cost(params, act)
         nx, ny = rules.neighbour(ux, uy, act.direction)
@@ -231,22 +241,21 @@ def translate(params: GameParams, state: GameState, bs: BotState, player, urank=
         ru = ru.at[jnp.where(reserves, ncell, size)].set(True, mode="drop")
         accept = desire & P.position_free_of(pos, pa_pos) & P.cost_ok_against(
             cost, pa_cost, player, stock)
-        pa_pos = pa_pos.at[jnp.where(accept, s, n)].set(pos, mode="drop")
-        pa_cost = pa_cost.at[player].add(jnp.where(accept, cost, 0))
         idx = jnp.where(accept, s, n)
-        out = tuple(o.at[idx].set(v, mode="drop") for o, v in zip(
-            out, (i, act.action_type, act.direction, act.produce_type, act.target_x,
-                  act.target_y)))
-        train_done = train_done.at[jnp.where(active & (kind == AA_TRAIN), s, n)].set(
+        pa_pos = pa_pos.at[idx].set(pos, mode="drop")
+        pa_cost = pa_cost.at[player].add(jnp.where(accept, cost, 0))
+        row = jnp.stack([i, act.action_type, act.direction, act.produce_type, act.target_x,
+                         act.target_y]).astype(jnp.int32)
+        out = out.at[idx].set(row, mode="drop")
+        train_done = train_done.at[jnp.where(active & (is_train > 0), s, n)].set(
             True, mode="drop")
-        return remaining, ru, pa_pos, pa_cost, out, train_done
+        return ru, pa_pos, pa_cost, out, train_done
 
-    zi = jnp.zeros((n,), jnp.int32)
-    out0 = (jnp.full((n,), -1, jnp.int32), zi, zi, zi, zi, zi)
-    carry = (execs, jnp.zeros((size,), bool), pend_pos, pend_cost, out0, bs.train_done)
-    _, _, _, _, out, train_done = jax.lax.fori_loop(0, batch_max(jnp.sum(execs)), body, carry)
+    out0 = jnp.zeros((n, 6), jnp.int32).at[:, 0].set(-1)
+    carry = (jnp.zeros((size,), bool), pend_pos, pend_cost, out0, bs.train_done)
+    _, _, _, out, train_done = jax.lax.fori_loop(0, batch_max(count), body, carry)
     bs = bs.replace(train_done=train_done)
-    order, a_type, a_dir, a_ptype, a_tx, a_ty = out
+    order, a_type, a_dir, a_ptype, a_tx, a_ty = (out[:, k] for k in range(6))
     accepted = order >= 0
     fill = own & ~state.busy & ~accepted
     # List order: accepted desires in execution order, then the NONE fills in unit order.

@@ -81,44 +81,61 @@ def astar_board(width, height, padded_shape, blocked, sx, sy, tx, ty, rng, activ
     in_range = (cx - tx) * (cx - tx) + (cy - ty) * (cy - ty) <= rng * rng
     active = jnp.asarray(active, bool) & reachable(width, height, padded_shape, blocked, sx, sy,
                                                     in_range, active)
-    heur = jnp.abs(cx - tx) + jnp.abs(cy - ty)
     stride = size + 1  # > any insertion counter
     start = sy * wp + sx
-    key = jnp.full((size,), _BIG, jnp.int32).at[start].set(heur[start] * stride)
-    added = jnp.zeros((size,), bool).at[start].set(True)
-    g = jnp.zeros((size,), jnp.int32)
-    first = jnp.full((size,), -1, jnp.int8)
+    heur0 = jnp.abs(sx - tx) + jnp.abs(sy - ty)
+    key = jnp.full((size,), _BIG, jnp.int32).at[start].set(heur0 * stride)
+    # `avail`: neither inserted yet nor an obstacle (the only test a neighbour needs).
+    avail = (~blocked.reshape(-1)).at[start].set(False)
+    # `gf`: path cost and first step of each inserted cell, as g * 8 + (first direction + 1).
+    gf = jnp.zeros((size,), jnp.int32)
     done = ~jnp.asarray(active, bool)
-    init = (key, added, g, first, jnp.int32(1), jnp.int32(-1), jnp.int32(-1), done)
+    # The pop: the smallest key, ties to the lowest cell (keys are unique among open cells,
+    # so any tie-break is exact). Packed as `key * size + cell` it is one plain `min` (an
+    # `argmin` is a far slower two-operand reduction on XLA:CPU), when that fits in int32.
+    max_key = (size + hp + wp + 2) * stride
+    packed = max_key * size < _BIG
+    ddx = jnp.asarray(DIR_DX, jnp.int32)
+    ddy = jnp.asarray(DIR_DY, jnp.int32)
+    init = (key, avail, gf, jnp.int32(1), jnp.int32(-1), jnp.int32(-1), done)
 
     def cond(c):
         return ~c[-1]
 
     def body(c):
-        key, added, g, first, seq, rdir, rdist, done = c
-        cur = jnp.argmin(key).astype(jnp.int32)
-        empty = key[cur] == _BIG
+        key, avail, gf, seq, rdir, rdist, done = c
+        if packed:
+            m = jnp.min(jnp.where(key < _BIG, key * size + cells, _BIG))
+            empty = m == _BIG
+            cur = jnp.where(empty, 0, m % size)
+        else:
+            cur = jnp.argmin(key).astype(jnp.int32)
+            empty = key[cur] == _BIG
         x, y = cur % wp, cur // wp
         goal = (x - tx) * (x - tx) + (y - ty) * (y - ty) <= rng * rng
         found = ~empty & goal
-        rdir = jnp.where(found, first[cur].astype(jnp.int32), rdir)
-        rdist = jnp.where(found, g[cur], rdist)
+        gfc = gf[cur]
+        rdir = jnp.where(found, gfc % 8 - 1, rdir)
+        rdist = jnp.where(found, gfc // 8, rdist)
         expand = ~empty & ~goal
-        key = key.at[cur].set(_BIG)
-        gc = g[cur] + 1
-        fc = first[cur]
-        for d in range(4):
-            nx, ny = x + DIR_DX[d], y + DIR_DY[d]
-            inside = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
-            nc = jnp.where(inside, ny * wp + nx, 0)
-            ok = expand & inside & ~added[nc] & ~blocked[nc]
-            idx = jnp.where(ok, nc, size)
-            added = added.at[idx].set(True, mode="drop")
-            g = g.at[idx].set(gc, mode="drop")
-            key = key.at[idx].set((gc + heur[nc]) * stride - seq, mode="drop")
-            first = first.at[idx].set(jnp.where(cur == start, jnp.int8(d), fc), mode="drop")
-            seq = seq + ok.astype(jnp.int32)
-        return key, added, g, first, seq, rdir, rdist, empty | goal
+        gc = gfc // 8 + 1
+        # The four neighbours at once, inserted UP, RIGHT, DOWN, LEFT: each takes the next
+        # insertion number (`seq` plus the earlier directions' insertions).
+        nx, ny = x + ddx, y + ddy
+        inside = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
+        nc = jnp.where(inside, ny * wp + nx, 0)
+        ok = expand & inside & avail[nc]
+        oki = ok.astype(jnp.int32)
+        seqs = seq + jnp.cumsum(oki) - oki
+        idx = jnp.where(ok, nc, size)
+        first = jnp.where(cur == start, jnp.arange(4, dtype=jnp.int32) + 1, gfc % 8)
+        nkey = (gc + jnp.abs(nx - tx) + jnp.abs(ny - ty)) * stride - seqs
+        avail = avail.at[idx].set(False, mode="drop")
+        # The popped cell closes in the same scatter (it is never its own neighbour).
+        key = key.at[jnp.concatenate([cur[None], idx])].set(
+            jnp.concatenate([jnp.full((1,), _BIG, jnp.int32), nkey]), mode="drop")
+        gf = gf.at[idx].set(gc * 8 + first, mode="drop")
+        return key, avail, gf, seq + jnp.sum(oki), rdir, rdist, empty | goal
 
     out = jax.lax.while_loop(cond, body, init)
-    return out[5], out[6]
+    return out[4], out[5]

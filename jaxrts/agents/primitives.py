@@ -95,20 +95,41 @@ def nearest_unit(params: GameParams, state: GameState, target, rank, order):
     `d1 * N + rank`: `|dy| * N` along columns, then `|dx| * N` along rows, O(H*W*(H+W)) work
     instead of O(N^2) = O(H^2*W^2). Returns `(slot, exists, distance)` per slot (meaningful for
     alive slots)."""
-    hp, wp = params.padded_height, params.padded_width
     n = state.alive.shape[0]
-    inf = 1 << 30  # inf + the largest offset stays below 2^31
+    cell = slot_cells(params, state)
+    key = _min_plus(params, target, cell, rank, n)[cell]
+    return order[key % n], key < _INF, key // n
+
+
+_INF = 1 << 30  # "no target": _INF plus the largest distance offset stays below 2^31
+
+
+def slot_cells(params: GameParams, state: GameState):
+    """Each slot's padded flat cell (clipped into the board for dead slots)."""
     x, y = unit_xy(state)
-    cell = jnp.clip(y * wp + x, 0, hp * wp - 1)
-    grid = jnp.full((hp * wp,), inf, jnp.int32).at[jnp.where(target, cell, hp * wp)].set(
-        rank, mode="drop").reshape(hp, wp)
+    wp = params.padded_width
+    return jnp.clip(y * wp + x, 0, params.padded_height * wp - 1)
+
+
+def _min_plus(params: GameParams, target, cell, value, mult):
+    """`(Hp*Wp,)`: for every cell c, min over `target` slots t of `d1(c, t) * mult + value[t]`
+    (`_INF` or more when there is none), by the separable min-plus transform (columns, then
+    rows)."""
+    hp, wp = params.padded_height, params.padded_width
+    grid = jnp.full((hp * wp,), _INF, jnp.int32).at[jnp.where(target, cell, hp * wp)].set(
+        jnp.broadcast_to(jnp.asarray(value, jnp.int32), target.shape), mode="drop")
+    grid = grid.reshape(hp, wp)
     ay, ax = jnp.arange(hp, dtype=jnp.int32), jnp.arange(wp, dtype=jnp.int32)
-    dy = jnp.abs(ay[:, None] - ay[None, :]) * n
-    dx = jnp.abs(ax[:, None] - ax[None, :]) * n
+    dy = jnp.abs(ay[:, None] - ay[None, :]) * mult
+    dx = jnp.abs(ax[:, None] - ax[None, :]) * mult
     col = jnp.min(grid[None, :, :] + dy[:, :, None], axis=1)  # [y, x] over y'
-    field = jnp.min(col[:, None, :] + dx[None, :, :], axis=2)  # [y, x] over x'
-    key = field.reshape(-1)[cell]
-    return order[key % n], key < inf, key // n
+    return jnp.min(col[:, None, :] + dx[None, :, :], axis=2).reshape(-1)  # [y, x] over x'
+
+
+def distance_field(params: GameParams, state: GameState, target):
+    """`(Hp*Wp,)`: the Manhattan distance from every cell to the nearest `target` unit
+    (`>= _INF` when there is none)."""
+    return _min_plus(params, target, slot_cells(params, state), 0, 1)
 
 
 def rank_within(mask, order):
@@ -228,6 +249,34 @@ def train_direction(params: GameParams, state: GameState, slot, product, free_ce
         ok = rules.on_board(params, nx, ny) & free_cells[rules.flat_cell(params, nx, ny) % free_cells.shape[0]]
         dist = jnp.where(targets, jnp.abs(x - nx) + jnp.abs(y - ny), BIG)
         score = jnp.where(jnp.any(targets), -jnp.min(dist), 0)
+        take = ok & ((best_dir < 0) | (score > best_score))
+        best_dir = jnp.where(take, d, best_dir)
+        best_score = jnp.where(take, score, best_score)
+    return best_dir
+
+
+def train_directions(params: GameParams, state: GameState, product, free_cells, player):
+    """`train_direction` for every slot of `player` at once (`product` per slot): the two
+    target sets (Resources; units of another player) are the same for all of them, so each is
+    one `distance_field`, read at the four neighbour cells."""
+    utt = params.utt
+    x, y = unit_xy(state)
+    owner = state.owner.astype(jnp.int32)
+    ut = state.unit_type.astype(jnp.int32)
+    res = state.alive & (ut == RESOURCE)
+    enemy = state.alive & (owner >= 0) & (owner != player)
+    fields = (distance_field(params, state, res), distance_field(params, state, enemy))
+    harvester = rules.by_type(utt.can_harvest, product)
+    size = free_cells.shape[0]
+    best_dir = jnp.full(x.shape, -1, jnp.int32)
+    best_score = jnp.zeros(x.shape, jnp.int32)
+    for d in range(4):
+        nx, ny = x + DIR_DX[d], y + DIR_DY[d]
+        cell = rules.flat_cell(params, nx, ny)
+        ok = rules.on_board(params, nx, ny) & free_cells[cell % size]
+        c = jnp.clip(cell, 0, size - 1)
+        score = jnp.where(harvester, jnp.where(jnp.any(res), -fields[0][c], 0),
+                          jnp.where(jnp.any(enemy), -fields[1][c], 0))
         take = ok & ((best_dir < 0) | (score > best_score))
         best_dir = jnp.where(take, d, best_dir)
         best_score = jnp.where(take, score, best_score)

@@ -18,6 +18,7 @@ pair on all four maps.
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 
 import jax
@@ -187,15 +188,22 @@ def explain(map_path: str, bot0: str, bot1: str, cap: int) -> str:
 
 
 def check_map(map_path: str, pairs):
+    """All `pairs` on `map_path`: the JAX batch (compile and run) goes to a worker thread, where
+    XLA works without the GIL, while this thread plays the Java games one by one through JPype;
+    the two halves take comparable time, so overlapping them nearly halves the test's wall time."""
     params = _params(map_path)
     cap = int(params.max_cycles)
     names0, names1 = [a for a, _ in pairs], [b for _, b in pairs]
-    res = _play_jax(params, _specs(names0), _specs(names1), len(pairs), cap)
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        jax_future = pool.submit(lambda: jax.device_get(
+            _play_jax(params, _specs(names0), _specs(names1), len(pairs), cap)))
+        java = [play_java(map_path, a, b, cap) for a, b in pairs]
+        res = jax_future.result()
     jfp = np.asarray(res.fingerprints)
     cycles, winner = np.asarray(res.cycles), np.asarray(res.winner)
     failures, lengths = [], []
     for i, (a, b) in enumerate(pairs):
-        fps, jcycles, jwinner = play_java(map_path, a, b, cap)
+        fps, jcycles, jwinner = java[i]
         lengths.append(jcycles)
         t = len(fps)
         diff = np.nonzero(np.any(jfp[i, :t] != fps, axis=1))[0]

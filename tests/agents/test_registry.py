@@ -3,6 +3,8 @@ are built from (no Java needed; the Java parity of whole games is in test_bot_pa
 
 from __future__ import annotations
 
+import collections
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -230,3 +232,30 @@ def test_nearest_unit_equals_first_min_over_distances(params8):
         assert np.array_equal(np.asarray(got[1]), ex)
         for a, b in ((got[0], want[0]), (got[2], want[2])):
             assert np.array_equal(np.asarray(a)[alive & ex], np.asarray(b)[alive & ex])
+
+
+def test_train_directions_equal_the_per_unit_rule(params8):
+    """`train_directions` (two distance fields for all units) equals `train_direction` (Java's
+    per-unit scan) for every own unit and both kinds of product, on random boards."""
+    from jaxrts.env.units import BARRACKS, BASE, LIGHT, RESOURCE, WORKER
+
+    rng = np.random.default_rng(3)
+    n = params8.num_slots
+    h, w = int(params8.height), int(params8.width)
+    kinds = np.array([RESOURCE, BASE, BARRACKS, WORKER, LIGHT])
+    Board = collections.namedtuple("Board", "alive unit_type owner x y")
+    per_unit = jax.jit(jax.vmap(primitives.train_direction, in_axes=(None, None, 0, None, None)))
+    for _ in range(15):
+        alive = rng.random(n) < 0.3
+        cells = rng.permutation(h * w)[:n]
+        ut = kinds[rng.integers(0, len(kinds), n)]
+        owner = np.where(ut == RESOURCE, -1, rng.integers(0, 2, n))
+        state = Board(jnp.asarray(alive), jnp.asarray(ut, jnp.int8), jnp.asarray(owner, jnp.int8),
+                      jnp.asarray(cells % w, jnp.int8), jnp.asarray(cells // w, jnp.int8))
+        free = jnp.asarray(rng.random(params8.padded_height * params8.padded_width) < 0.7)
+        own = alive & (owner == 0)
+        for product in (WORKER, LIGHT):
+            got = np.asarray(primitives.train_directions(
+                params8, state, jnp.full((n,), product, jnp.int32), free, 0))
+            want = np.asarray(per_unit(params8, state, jnp.arange(n), product, free))
+            assert np.array_equal(got[own], want[own]), product
