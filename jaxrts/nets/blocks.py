@@ -21,6 +21,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from jaxrts.nets import conv as conv_lib
+
 SQRT2 = math.sqrt(2.0)
 
 Activation = Callable[[jax.Array], jax.Array]
@@ -46,7 +48,7 @@ def conv(features: int, kernel: int, stride: int = 1, *, scale: float = SQRT2, b
     p = kernel // 2
     return nn.Conv(features, (kernel, kernel), strides=(stride, stride), padding=((p, p), (p, p)),
                    use_bias=bias, kernel_init=ortho(scale), bias_init=nn.initializers.zeros,
-                   name=name)
+                   conv_general_dilated=conv_lib.for_backend(), name=name)
 
 
 def dense(features: int, *, scale: float = SQRT2, bias: bool = True, name: str | None = None
@@ -55,18 +57,28 @@ def dense(features: int, *, scale: float = SQRT2, bias: bool = True, name: str |
                     bias_init=nn.initializers.zeros, name=name)
 
 
-def deconv3(features: int, *, scale: float = SQRT2, name: str | None = None) -> nn.ConvTranspose:
+def transposed_conv(features: int, kernel: int, padding, *, scale: float = SQRT2,
+                    name: str | None = None) -> nn.Conv:
+    """A stride-2 transposed convolution written as what `nn.ConvTranspose` computes (a
+    convolution over the input dilated by 2, `lax.conv_transpose` without kernel transpose):
+    the same op and parameters (`kernel` (k, k, in, out), `bias`), but through `nn.Conv`, so it
+    takes the backend's convolution (`conv.for_backend`)."""
+    return nn.Conv(features, (kernel, kernel), strides=(1, 1), padding=padding, input_dilation=(2, 2),
+                   kernel_init=ortho(scale), bias_init=nn.initializers.zeros,
+                   conv_general_dilated=conv_lib.for_backend(), name=name)
+
+
+def deconv3(features: int, *, scale: float = SQRT2, name: str | None = None) -> nn.Conv:
     """PyTorch's `ConvTranspose2d(k=3, stride=2, padding=1, output_padding=1)`: exactly doubles
     the spatial size (the explicit padding (k-1-p, k-1-p+output_padding) = (1, 2) on the dilated
     input is the same operation)."""
-    return nn.ConvTranspose(features, (3, 3), strides=(2, 2), padding=((1, 2), (1, 2)),
-                            kernel_init=ortho(scale), bias_init=nn.initializers.zeros, name=name)
+    return transposed_conv(features, 3, ((1, 2), (1, 2)), scale=scale, name=name)
 
 
-def deconv2(features: int, *, name: str | None = None) -> nn.ConvTranspose:
-    """PyTorch's `ConvTranspose2d(k=2, stride=2)`: the U-Net up-sampling, exactly doubling."""
-    return nn.ConvTranspose(features, (2, 2), strides=(2, 2), padding="VALID",
-                            kernel_init=ortho(SQRT2), bias_init=nn.initializers.zeros, name=name)
+def deconv2(features: int, *, name: str | None = None) -> nn.Conv:
+    """PyTorch's `ConvTranspose2d(k=2, stride=2)`: the U-Net up-sampling, exactly doubling
+    (`nn.ConvTranspose`'s "VALID" padding of a 2x2 kernel is (1, 1) on the dilated input)."""
+    return transposed_conv(features, 2, ((1, 1), (1, 1)), name=name)
 
 
 def max_pool_3s2(x: jax.Array) -> jax.Array:
@@ -160,7 +172,7 @@ class SpatialGate(nn.Module):
         s = jnp.concatenate([jnp.mean(x, -1, keepdims=True), jnp.max(x, -1, keepdims=True)], -1)
         p = self.kernel // 2
         w = nn.Conv(1, (self.kernel, self.kernel), padding=((p, p), (p, p)), use_bias=False,
-                    name="conv")(s)
+                    conv_general_dilated=conv_lib.for_backend(), name="conv")(s)
         return x * jax.nn.sigmoid(w)
 
 
