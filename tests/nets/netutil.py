@@ -1,11 +1,17 @@
 """Shared helpers of the network tests: cheap parameters and game-like observations.
 
 Compiling is most of these tests' time on a 2-core CI runner, so they (1) compile with XLA's
-backend optimisation level 0 (the same program, optimised less: fine for correctness tests,
-never for benchmarks), and (2) fill parameters from `jax.eval_shape` with fan-in-scaled normal
-draws in one small jitted program instead of running the orthogonal initialiser (whose QR
-decompositions take longer to compile than the network); `test_shapes` checks the real
-initialiser once."""
+backend optimisation level 0 and without the CPU backend's MLIR fusion emitters (the same
+program, optimised less and emitted by the older elemental emitters: fine for correctness
+tests, never for benchmarks; measured on UECD's vmapped `act` at 16x16, 2026-12-15 under load,
+the fusion emitters off cut its compile by 40-50% and its gradient program's from 15.5 to 10.5
+CPU seconds, while `xla_llvm_disable_expensive_passes` changed nothing), (2) run every
+computation inside `fast_jit` (eager JAX compiles each primitive alone at the default, slow
+optimisation level: the eager head tests took 3x longer), and (3) fill parameters from
+`jax.eval_shape` with fan-in-scaled normal draws made by NumPy on the host, instead of running
+the orthogonal initialiser (whose QR decompositions take longer to compile than the network)
+or a jitted filler (one compile of some 150 random draws per architecture, 20-35 s);
+`test_shapes` checks the real initialiser once."""
 
 from __future__ import annotations
 
@@ -15,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-FAST = {"xla_backend_optimization_level": 0}
+FAST = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
 
 
 def fast_jit(f, **kw):
@@ -23,23 +29,23 @@ def fast_jit(f, **kw):
 
 
 def random_params(net, obs_shape, seed=0):
+    """Parameters of `net` for observations of `obs_shape`: ones for LayerNorm scales, small
+    normal biases and 1-D leaves, fan-in-scaled normal kernels (so activations keep their
+    scale through the deep U-Nets); drawn by NumPy, deterministically from `seed`."""
     shapes = jax.eval_shape(net.init, jax.random.PRNGKey(0), jnp.zeros(obs_shape, jnp.float32))
     leaves, tree = jax.tree_util.tree_flatten_with_path(shapes)
-
-    def fill(key):
-        out = []
-        for (path, leaf), k in zip(leaves, jax.random.split(key, len(leaves))):
-            name = str(path[-1])
-            if "scale" in name:
-                out.append(jnp.ones(leaf.shape, leaf.dtype))
-            elif "bias" in name or leaf.ndim < 2:
-                out.append(0.01 * jax.random.normal(k, leaf.shape, leaf.dtype))
-            else:
-                fan_in = math.prod(leaf.shape[:-1])
-                out.append(jax.random.normal(k, leaf.shape, leaf.dtype) / math.sqrt(fan_in))
-        return jax.tree_util.tree_unflatten(tree, out)
-
-    return fast_jit(fill)(jax.random.PRNGKey(seed))
+    rng = np.random.default_rng(seed)
+    out = []
+    for path, leaf in leaves:
+        name = str(path[-1])
+        if "scale" in name:
+            x = np.ones(leaf.shape)
+        elif "bias" in name or leaf.ndim < 2:
+            x = 0.01 * rng.standard_normal(leaf.shape)
+        else:
+            x = rng.standard_normal(leaf.shape) / math.sqrt(math.prod(leaf.shape[:-1]))
+        out.append(jnp.asarray(x, leaf.dtype))
+    return jax.tree_util.tree_unflatten(tree, out)
 
 
 def game_obs(rng: np.random.Generator, batch, h, w, c=27, map_hw=None, unit_prob=0.15):

@@ -1,21 +1,26 @@
 """Every architecture runs jitted and vmapped on the map sizes the thesis uses, and gradients
 reach every parameter.
 
-Per architecture (default CI set, sized to the 5-minute budget): the gradient of a loss over
-the vmapped, jitted `act` on 8x8 with every head on (triple values, all four auxiliary heads),
-then a jitted, vmapped rollout `act` on the odd 9x8 map; UECD also on 15x14, 16x16, 24x24 and
-a padded 32x32 batch (a 16x16 map padded with zero cells beside a full 32x32 map). GridNet
-runs on 16x16 only (its critic is fixed to 16x16). The full matrix (every architecture on all
-six sizes) and the autoregressive / HL-Gauss / SPP variant of UECD are marked slow.
+Every architecture but GridNet, with every head on (triple values, all four auxiliary heads),
+runs on 8x8, 9x8, 15x14, 16x16, 24x24 and a padded 32x32 batch (a 16x16 map padded with zero
+cells beside a full 32x32 map); GridNet on 16x16 (its critic is fixed to 16x16); the
+autoregressive / HL-Gauss / SPP variant on IMPALA and UECD. Parameters are shared by all map
+sizes (no weight depends on H or W).
 
-Each rollout samples under a random mask, vmapped over a leading axis of two batches of two,
-and checks shapes, finiteness and that every sampled component is valid. Parameters are
-shared by all map sizes (no weight depends on H or W).
+Each run samples under a random mask, vmapped over a leading axis of two batches of two, and
+checks shapes, finiteness and that every sampled component is valid. One size per network
+(9x8, odd, so the internal pad-to-stride and crop-back are differentiated too; 16x16 for
+GridNet) runs as the gradient program: `jax.grad(.., has_aux=True)` of a loss over the vmapped,
+jitted `act` returns the same rollout output, so the gradient check and that size's rollout
+check share one compile (XLA compile is most of this file's CI time; merging several sizes
+into one program is no cheaper: six UECD sizes in one module took 250 s to compile against
+13 s for six modules).
 
 The gradient check mixes every output with random weights (a plain sum could cancel: a
 softmax sums to a constant) and runs with GELU, so that a leaf can only get an all-zero
 gradient by being disconnected, not by a dead ReLU of the random test weights (the SE gate of
-a 48-channel block has 3 hidden units)."""
+a 48-channel block has 3 hidden units). The GELU network is the same module with the same
+parameters, so its rollout is that size's run of the architecture."""
 
 import jax
 import jax.numpy as jnp
@@ -29,6 +34,7 @@ ALL_SIZES = [((8, 8), None), ((9, 8), None), ((15, 14), None), ((16, 16), None),
              ((24, 24), None), ((32, 32), (16, 16))]
 ARCHS = ["impala", "unet", "impala_entity", "unet_entity", "unet_entity_cbam", "uecd"]
 FULL = dict(value_heads=("shaped", "sparse", "cost"), aux=AUX_HEADS)
+GRADIENT_SIZE = (9, 8)
 
 
 def batch(rng, hw, map_hw):
@@ -36,8 +42,9 @@ def batch(rng, hw, map_hw):
     obs = np.stack([np.concatenate([game_obs(rng, 1, h, w), game_obs(rng, 1, h, w, map_hw=map_hw)])
                     for _ in range(2)])
     mask, source = zip(*[masks_for(o, rng) for o in obs])
-    keys = jax.random.split(jax.random.PRNGKey(h * 100 + w), 2)
-    return jnp.asarray(obs), jnp.asarray(np.stack(mask)), jnp.asarray(np.stack(source)), keys
+    keys = rng.integers(0, 2**32, (2, 2), dtype=np.uint32)  # two raw PRNG keys, no eager op
+    return (jnp.asarray(obs), jnp.asarray(np.stack(mask)), jnp.asarray(np.stack(source)),
+            jnp.asarray(keys))
 
 
 def vmapped_act(net):
@@ -45,16 +52,16 @@ def vmapped_act(net):
                     in_axes=(None, 0, 0, 0, 0))
 
 
-def rollout_case(net, params, hw, map_hw, rng):
+def check_rollout(net, out, mask, hw):
+    """Shapes, finiteness and validity of a vmapped `act` output on a (2, 2)-batch of `hw` maps."""
     h, w = hw
-    obs, mask, source, keys = batch(rng, hw, map_hw)
-    out = fast_jit(vmapped_act(net))(params, obs, mask, source, keys)
     assert out.actions.shape == (2, 2, h * w, 7)
     assert out.log_prob.shape == out.entropy.shape == (2, 2)
     assert np.isfinite(out.log_prob).all() and np.isfinite(out.entropy).all()
     assert set(out.values) == set(net.value_heads)
     for v in out.values.values():
         assert v.shape == (2, 2) and np.isfinite(v).all()
+    assert set(out.aux) == set(net.aux)
     for name, a in out.aux.items():
         assert np.isfinite(a).all()
         if name in ("ownership", "opponent"):
@@ -62,11 +69,20 @@ def rollout_case(net, params, hw, map_hw, rng):
     a, m = np.asarray(out.actions), np.asarray(mask)
     for k, off in enumerate(heads.OFFSETS[:-1]):
         assert np.take_along_axis(m, off + a[..., k:k + 1], -1).all()
+
+
+def rollout_case(net, params, hw, map_hw, rng):
+    obs, mask, source, keys = batch(rng, hw, map_hw)
+    out = fast_jit(vmapped_act(net))(params, obs, mask, source, keys)
+    check_rollout(net, out, mask, hw)
     return out
 
 
-def dead_leaves(net, params, hw, seed=0):
-    obs, mask, source, keys = batch(np.random.default_rng(seed), hw, None)
+def gradient_case(net, params, hw, rng):
+    """The gradient of a random mix of every output of the vmapped `act` on `hw` maps, and
+    the rollout output of the same program (checked as `rollout_case` checks it). Returns the
+    parameter leaves whose gradient is all zero, and the rollout output."""
+    obs, mask, source, keys = batch(rng, hw, None)
     act = vmapped_act(net)
 
     def loss(p):
@@ -76,56 +92,49 @@ def dead_leaves(net, params, hw, seed=0):
         total = 0.0
         for i, t in enumerate(terms):
             total = total + jnp.sum(jax.random.normal(jax.random.PRNGKey(100 + i), t.shape) * t)
-        return total / len(terms)
+        return total / len(terms), out
 
-    grads = fast_jit(jax.grad(loss))(params)
+    grads, out = fast_jit(jax.grad(loss, has_aux=True))(params)
+    check_rollout(net, out, mask, hw)
     flat = jax.tree_util.tree_flatten_with_path(grads)[0]
     assert len(flat) > 10
-    return [jax.tree_util.keystr(path) for path, g in flat if not np.any(np.asarray(g))]
+    assert len(flat) == len(jax.tree_util.tree_leaves(params))
+    return [jax.tree_util.keystr(path) for path, g in flat if not np.any(np.asarray(g))], out
 
 
 @pytest.mark.parametrize("arch", ARCHS)
-def test_gradients_and_map_sizes(arch):
+def test_every_map_size_and_gradients(arch):
     net = make_network(arch, **FULL)
     params = random_params(net, (1, 8, 8, 27))
-    assert dead_leaves(make_network(arch, gelu=True, **FULL), params, (8, 8)) == []
     rng = np.random.default_rng(0)
-    sizes = ALL_SIZES[1:] if arch == "uecd" else [((9, 8), None)]
-    for hw, map_hw in sizes:
-        rollout_case(net, params, hw, map_hw, rng)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("arch", ARCHS)
-def test_every_map_size(arch):
-    net = make_network(arch)
-    params = random_params(net, (1, 8, 8, 27))
-    rng = np.random.default_rng(0)
+    dead, _ = gradient_case(make_network(arch, gelu=True, **FULL), params, GRADIENT_SIZE, rng)
+    assert dead == []
     for hw, map_hw in ALL_SIZES:
-        rollout_case(net, params, hw, map_hw, rng)
+        if hw != GRADIENT_SIZE:
+            rollout_case(net, params, hw, map_hw, rng)
 
 
 def test_gridnet_on_16x16_and_a_clear_error_elsewhere():
     net = make_network("gridnet", **FULL)
     params = random_params(net, (1, 16, 16, 27))
-    assert dead_leaves(make_network("gridnet", gelu=True, **FULL), params, (16, 16)) == []
-    rollout_case(net, params, (16, 16), None, np.random.default_rng(1))
+    dead, _ = gradient_case(make_network("gridnet", gelu=True, **FULL), params, (16, 16),
+                            np.random.default_rng(1))
+    assert dead == []
     with pytest.raises(ValueError, match="16x16"):
         net.apply(params, jnp.zeros((1, 8, 8, 27)))
 
 
-@pytest.mark.parametrize("arch", ["impala", pytest.param("uecd", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("arch", ["impala", "uecd"])
 def test_autoregressive_hl_gauss_spp_variant(arch):
     """The other head options: the autoregressive actor (IMPALA: features from a parallel
     stride-2 transposed conv, as in the thesis's code; UECD: the decoder output), HL-Gauss
-    critics with SPP pooling. Gradients reach the autoregressive head and the 255-bin critic;
-    rollouts sample valid actions on an odd map."""
-    net = make_network(arch, autoregressive=True, hl_gauss=True, spp=True)
+    critics with SPP pooling. Gradients reach the autoregressive head and the 255-bin critic,
+    and the same program's rollout samples valid actions on an odd map."""
+    net = make_network(arch, autoregressive=True, hl_gauss=True, spp=True, gelu=True)
     params = random_params(net, (1, 8, 8, 27))
     assert "ar_head" in params["params"] and "actor_out" not in params["params"]
-    assert dead_leaves(make_network(arch, autoregressive=True, hl_gauss=True, spp=True,
-                                    gelu=True), params, (8, 8), seed=1) == []
-    out = rollout_case(net, params, (9, 8), None, np.random.default_rng(2))
+    dead, out = gradient_case(net, params, (9, 8), np.random.default_rng(2))
+    assert dead == []
     assert out.value_logits["shaped"].shape == (2, 2, 255)
 
 
