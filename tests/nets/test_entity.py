@@ -1,4 +1,7 @@
-"""Entity tokens: which cells make tokens, slot filling, and the scatter back to the grid."""
+"""Entity tokens: which cells make tokens, slot filling, and the scatter back to the grid.
+
+Computations run in `fast_jit` programs (eager ops compile one by one at the default
+optimisation level; see `tests.nets.netutil`)."""
 
 import jax
 import jax.numpy as jnp
@@ -6,6 +9,7 @@ import numpy as np
 import pytest
 
 from jaxrts.nets import entity, layout
+from tests.nets.netutil import fast_jit
 
 
 def test_scatter_sums_units_that_fall_in_one_cell():
@@ -14,22 +18,23 @@ def test_scatter_sums_units_that_fall_in_one_cell():
     toks = entity.Tokens(x=jnp.zeros((1, 5, 1)), valid=jnp.array([[1, 1, 1, 1, 0]], bool),
                          row=jnp.array([[0, 1, 0, 2, 0]]), col=jnp.array([[0, 1, 1, 3, 0]]))
     deltas = jnp.array([[[1.0, 10.0], [2.0, 20.0], [4.0, 40.0], [8.0, 80.0], [100.0, 100.0]]])
+    scatter = fast_jit(entity.scatter_add, static_argnames="stride")
     grid = jnp.ones((1, 2, 2, 2))
-    out = np.asarray(entity.scatter_add(grid, deltas, toks, stride=2))
+    out = np.asarray(scatter(grid, deltas, toks, stride=2))
     np.testing.assert_allclose(out[0, 0, 0], [1 + 1 + 2 + 4, 1 + 10 + 20 + 40])
     np.testing.assert_allclose(out[0, 1, 1], [1 + 8, 1 + 80])
     np.testing.assert_allclose(out[0, 0, 1], [1, 1])
     np.testing.assert_allclose(out[0, 1, 0], [1, 1])
     # stride 1: every unit in its own cell
     grid4 = jnp.zeros((1, 4, 4, 2))
-    out1 = np.asarray(entity.scatter_add(grid4, deltas, toks, stride=1))
+    out1 = np.asarray(scatter(grid4, deltas, toks, stride=1))
     assert out1.sum() == pytest.approx(sum(1 + 10 + 2 + 20 + 4 + 40 + 8 + 80 for _ in [0]))
     np.testing.assert_allclose(out1[0, 1, 1], [2, 20])
 
 
 def test_slots_fill_in_row_major_order_up_to_max_tokens():
     units = jnp.zeros((2, 12), bool).at[0, jnp.array([1, 4, 5, 11])].set(True).at[1, 3].set(True)
-    cells, valid = entity.select_slots(units, max_tokens=3)
+    cells, valid = fast_jit(entity.select_slots, static_argnames="max_tokens")(units, max_tokens=3)
     np.testing.assert_array_equal(cells[0], [1, 4, 5])  # cell 11 is beyond max_tokens
     np.testing.assert_array_equal(valid[0], [True, True, True])
     np.testing.assert_array_equal(valid[1], [True, False, False])
@@ -75,17 +80,21 @@ def test_layout_guess_from_channel_count():
 def test_transformer_tokens_see_their_cell_and_padding_is_inert():
     """Token features = raw planes + CNN features + normalised coordinates; a padded slot
     does not change the valid tokens' outputs (it is masked as a key)."""
-    raw = jnp.zeros((1, 4, 4, 27)).at[0, 1, 2, 17].set(1.0).at[0, 3, 0, 18].set(1.0)
-    feats = jax.random.normal(jax.random.PRNGKey(0), (1, 4, 4, 8))
-    units = entity.unit_cells(raw, layout.STANDARD_UNIT_CHANNELS)
-    et = entity.EntityTransformer(max_tokens=4)
-    p = et.init(jax.random.PRNGKey(1), raw, feats, units)
-    toks = et.apply(p, raw, feats, units)
+    et, et8 = entity.EntityTransformer(max_tokens=4), entity.EntityTransformer(max_tokens=8)
+
+    @fast_jit
+    def run(key):
+        raw = jnp.zeros((1, 4, 4, 27)).at[0, 1, 2, 17].set(1.0).at[0, 3, 0, 18].set(1.0)
+        feats = jax.random.normal(key, (1, 4, 4, 8))
+        units = entity.unit_cells(raw, layout.STANDARD_UNIT_CHANNELS)
+        p = et.init(jax.random.fold_in(key, 1), raw, feats, units)
+        # more slots (more padding) must leave the valid tokens unchanged
+        return p, et.apply(p, raw, feats, units), et8.apply(p, raw, feats, units)
+
+    p, toks, toks8 = run(jax.random.PRNGKey(0))
     np.testing.assert_array_equal(toks.valid[0], [True, True, False, False])
     np.testing.assert_array_equal(toks.row[0, :2], [1, 3])
     np.testing.assert_array_equal(toks.col[0, :2], [2, 0])
-    # more slots (more padding) leave the valid tokens unchanged
-    et8 = entity.EntityTransformer(max_tokens=8)
-    toks8 = et8.apply(p, raw, feats, units)
+    np.testing.assert_array_equal(toks8.valid[0], [True, True] + [False] * 6)
     np.testing.assert_allclose(toks8.x[0, :2], toks.x[0, :2], rtol=1e-5, atol=1e-5)
     assert p["params"]["projection"]["kernel"].shape == (27 + 8 + 2, 128)

@@ -1,4 +1,7 @@
-"""The policy head: masked factored categorical, hierarchical masking, autoregressive head."""
+"""The policy head: masked factored categorical, hierarchical masking, autoregressive head.
+
+Each test computes its arrays in one `fast_jit` program (see `tests.nets.netutil`: eager ops
+compile one by one at the default optimisation level, which was most of this file's time)."""
 
 import jax
 import jax.numpy as jnp
@@ -6,6 +9,7 @@ import numpy as np
 import pytest
 
 from jaxrts.nets import heads
+from tests.nets.netutil import fast_jit
 
 N_CELLS = 32
 
@@ -30,28 +34,35 @@ def manual_log_softmax(logits, mask):
 
 
 def test_masked_entries_have_probability_exactly_zero_and_no_gradient():
-    k1, k2 = jax.random.split(jax.random.PRNGKey(0))
-    logits = 3.0 * jax.random.normal(k1, (N_CELLS, heads.NUM_LOGITS))
-    mask = random_mask(k2)
-    probs = jnp.concatenate([d.probs for d in heads.distributions(logits, mask)], -1)
-    assert np.all(np.asarray(probs)[~np.asarray(mask)] == 0.0)
-    assert np.allclose(np.asarray(probs)[np.asarray(mask)].sum(), N_CELLS * 7, rtol=0, atol=1e-3)
+    @fast_jit
+    def run(key):
+        k1, k2 = jax.random.split(key)
+        logits = 3.0 * jax.random.normal(k1, (N_CELLS, heads.NUM_LOGITS))
+        mask = random_mask(k2)
+        probs = jnp.concatenate([d.probs for d in heads.distributions(logits, mask)], -1)
+        acts = heads.mode(logits, mask)
+        g = jax.grad(lambda l: sum(heads.log_prob_entropy(l, mask, acts,
+                                                          jnp.ones(N_CELLS, bool))))(logits)
+        return mask, probs, g
+
+    mask, probs, g = (np.asarray(x) for x in run(jax.random.PRNGKey(0)))
+    assert np.all(probs[~mask] == 0.0)
+    assert np.allclose(probs[mask].sum(), N_CELLS * 7, rtol=0, atol=1e-3)
     # the gradient of log-prob and entropy never reaches an invalid logit
-    acts = heads.mode(logits, mask)
-    g = jax.grad(lambda l: sum(heads.log_prob_entropy(l, mask, acts, jnp.ones(N_CELLS, bool))))(
-        logits)
-    assert np.all(np.asarray(g)[~np.asarray(mask)] == 0.0)
+    assert np.all(g[~mask] == 0.0)
 
 
 def test_masked_entries_are_never_sampled():
-    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(1), 3)
-    # invalid logits much larger than valid ones: masking must still win
-    mask = random_mask(k2)
-    logits = jnp.where(mask, 0.0, 50.0) + jax.random.normal(k1, (N_CELLS, heads.NUM_LOGITS))
-    samples = jax.jit(jax.vmap(lambda k: heads.sample(k, logits, mask)))(
-        jax.random.split(k3, 2000))  # (2000, cells, 7)
-    s = np.asarray(samples)
-    m = np.asarray(mask)
+    @fast_jit
+    def run(key):
+        k1, k2, k3 = jax.random.split(key, 3)
+        # invalid logits much larger than valid ones: masking must still win
+        mask = random_mask(k2)
+        logits = jnp.where(mask, 0.0, 50.0) + jax.random.normal(k1, (N_CELLS, heads.NUM_LOGITS))
+        samples = jax.vmap(lambda k: heads.sample(k, logits, mask))(jax.random.split(k3, 2000))
+        return mask, samples  # (2000, cells, 7)
+
+    m, s = (np.asarray(x) for x in run(jax.random.PRNGKey(1)))
     for k, off in enumerate(heads.OFFSETS[:-1]):
         valid = np.take_along_axis(m[None, :, off:heads.OFFSETS[k + 1]].repeat(len(s), 0),
                                    s[..., k:k + 1], -1)
@@ -63,12 +74,19 @@ def test_masked_entries_are_never_sampled():
 
 
 def test_log_prob_and_entropy_sum_over_source_cells_only():
-    k1, k2, k3, k4 = jax.random.split(jax.random.PRNGKey(2), 4)
-    logits = jax.random.normal(k1, (2, N_CELLS, heads.NUM_LOGITS))
-    mask = random_mask(k2, (2, N_CELLS))
-    acts = heads.sample(k3, logits, mask)
-    source = jax.random.bernoulli(k4, 0.3, (2, N_CELLS))
-    lp, ent = heads.log_prob_entropy(logits, mask, acts, source)
+    @fast_jit
+    def run(key):
+        k1, k2, k3, k4 = jax.random.split(key, 4)
+        logits = jax.random.normal(k1, (2, N_CELLS, heads.NUM_LOGITS))
+        mask = random_mask(k2, (2, N_CELLS))
+        acts = heads.sample(k3, logits, mask)
+        source = jax.random.bernoulli(k4, 0.3, (2, N_CELLS))
+        # changing logits of non-source cells must change nothing
+        noisy = jnp.where(source[..., None], logits, logits + 5.0)
+        return (logits, mask, acts, source, heads.log_prob_entropy(logits, mask, acts, source),
+                heads.log_prob_entropy(noisy, mask, acts, source))
+
+    logits, mask, acts, source, (lp, ent), (lp2, ent2) = run(jax.random.PRNGKey(2))
     ls = manual_log_softmax(np.asarray(logits, np.float64), np.asarray(mask))
     a, src = np.asarray(acts), np.asarray(source)
     want_lp = np.zeros(2)
@@ -84,9 +102,6 @@ def test_log_prob_and_entropy_sum_over_source_cells_only():
                 want_ent[b] -= np.sum(p[p > 0] * seg[p > 0])
     np.testing.assert_allclose(lp, want_lp, rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(ent, want_ent, rtol=1e-5, atol=1e-4)
-    # changing logits of non-source cells changes nothing
-    noisy = jnp.where(source[..., None], logits, logits + 5.0)
-    lp2, ent2 = heads.log_prob_entropy(noisy, mask, acts, source)
     np.testing.assert_array_equal(lp, lp2)
     np.testing.assert_array_equal(ent, ent2)
 
@@ -103,61 +118,79 @@ FIGURE_9_2 = {
 
 
 def test_hierarchical_mask_is_figure_9_2():
-    got = heads.hierarchical_weights(jnp.arange(6))
+    got = fast_jit(heads.hierarchical_weights)(jnp.arange(6))
     np.testing.assert_array_equal(got, np.array([FIGURE_9_2[t] for t in range(6)]))
 
 
 def test_hierarchical_log_prob_zeroes_the_inactive_terms():
-    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(3), 3)
-    logits = jax.random.normal(k1, (N_CELLS, heads.NUM_LOGITS))
-    mask = jnp.ones((N_CELLS, heads.NUM_LOGITS), bool)
-    acts = heads.sample(k2, logits, mask).at[:, 0].set(jnp.arange(N_CELLS) % 6)
-    source = jnp.ones(N_CELLS, bool)
-    comp_lp, comp_ent = heads.component_log_prob_entropy(logits, mask, acts)
+    @fast_jit
+    def run(key):
+        k1, k2 = jax.random.split(key)
+        logits = jax.random.normal(k1, (N_CELLS, heads.NUM_LOGITS))
+        mask = jnp.ones((N_CELLS, heads.NUM_LOGITS), bool)
+        acts = heads.sample(k2, logits, mask).at[:, 0].set(jnp.arange(N_CELLS) % 6)
+        source = jnp.ones(N_CELLS, bool)
+        return (acts, heads.component_log_prob_entropy(logits, mask, acts),
+                heads.log_prob_entropy(logits, mask, acts, source, hierarchical=True),
+                heads.log_prob_entropy(logits, mask, acts, source, hierarchical=False))
+
+    acts, (comp_lp, comp_ent), (lp, ent), (lp_flat, _) = run(jax.random.PRNGKey(3))
     w = np.array([FIGURE_9_2[int(t)] for t in np.asarray(acts[:, 0])])
-    lp, ent = heads.log_prob_entropy(logits, mask, acts, source, hierarchical=True)
+    assert w.sum(0).tolist() != [N_CELLS] * 7  # some terms are gated off
     np.testing.assert_allclose(lp, np.sum(np.asarray(comp_lp) * w), rtol=1e-6)
     np.testing.assert_allclose(ent, np.sum(np.asarray(comp_ent) * w), rtol=1e-6)
-    lp_flat, _ = heads.log_prob_entropy(logits, mask, acts, source, hierarchical=False)
     assert float(lp_flat) < float(lp)  # the masked terms were negative log-probs
 
 
 def test_mode_is_the_best_valid_entry():
-    k1, k2 = jax.random.split(jax.random.PRNGKey(4))
-    mask = random_mask(k2)
-    logits = jnp.where(mask, 0.0, 50.0) + jax.random.normal(k1, (N_CELLS, heads.NUM_LOGITS))
+    @fast_jit
+    def run(key):
+        k1, k2 = jax.random.split(key)
+        mask = random_mask(k2)
+        logits = jnp.where(mask, 0.0, 50.0) + jax.random.normal(k1, (N_CELLS, heads.NUM_LOGITS))
+        return mask, logits, heads.mode(logits, mask)
+
+    mask, logits, got = run(jax.random.PRNGKey(4))
     ls = manual_log_softmax(np.asarray(logits, np.float64), np.asarray(mask))
     want = np.stack([np.argmax(ls[:, a:b], -1) for a, b in
                      zip(heads.OFFSETS[:-1], heads.OFFSETS[1:])], -1)
-    np.testing.assert_array_equal(heads.mode(logits, mask), want)
+    np.testing.assert_array_equal(got, want)
 
 
 def test_autoregressive_head_conditions_on_earlier_components():
     head = heads.AutoregressiveHead()
-    k1, k2, k3, k4 = jax.random.split(jax.random.PRNGKey(5), 4)
-    f = jax.random.normal(k1, (N_CELLS, 16))
-    mask = random_mask(k2)
-    params = head.init(k3, f, jnp.zeros((N_CELLS, 7), jnp.int32))
+
+    @fast_jit
+    def run(key):
+        k1, k2, k3, k4 = jax.random.split(key, 4)
+        f = jax.random.normal(k1, (N_CELLS, 16))
+        mask = random_mask(k2)
+        params = head.init(k3, f, jnp.zeros((N_CELLS, 7), jnp.int32))
+        acts, logits = head.apply(params, k4, f, mask, method=head.sample)
+        forced = head.apply(params, f, acts)
+        other = acts.at[:, 0].set((acts[:, 0] + 1) % 6)
+        changed = head.apply(params, f, other)
+        many = jax.vmap(lambda k: head.apply(params, k, f, mask, method=head.sample)[0])(
+            jax.random.split(k4, 500))
+        greedy, _ = head.apply(params, k4, f, mask, True, method=head.sample)
+        return params, mask, acts, logits, forced, changed, many, greedy
+
+    params, mask, acts, logits, forced, changed, many, greedy = run(jax.random.PRNGKey(5))
     # Eq. 9.1 widths: head k reads the features plus k embeddings of size 8
     for k in range(7):
         assert params["params"][f"head_{k}"]["kernel"].shape == (16 + 8 * k, heads.NVEC[k])
-    sample = jax.jit(lambda p, k: head.apply(p, k, f, mask, method=head.sample))
-    acts, logits = sample(params, k4)
     # the sampled logits are the teacher-forced logits of the sampled actions
-    np.testing.assert_allclose(head.apply(params, f, acts), logits, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(forced, logits, rtol=1e-5, atol=1e-5)
     # component k's logits depend on the earlier choices (here: the type)
-    other = acts.at[:, 0].set((acts[:, 0] + 1) % 6)
-    changed = head.apply(params, f, other)
     assert np.array_equal(changed[:, :6], logits[:, :6])
     assert not np.allclose(changed[:, 6:], logits[:, 6:])
     # never an invalid sample, over many keys
-    many = jax.jit(jax.vmap(lambda k: sample(params, k)[0]))(jax.random.split(k4, 500))
     m = np.asarray(mask)
     for k, off in enumerate(heads.OFFSETS[:-1]):
         idx = off + np.asarray(many[..., k])
         assert np.take_along_axis(np.broadcast_to(m, (500,) + m.shape), idx[..., None], -1).all()
-    greedy, _ = head.apply(params, k4, f, mask, True, method=head.sample)
-    np.testing.assert_array_equal(greedy[:, 0], heads.mode(logits, mask)[:, 0])
+    mode0 = np.argmax(np.where(m[:, :6], np.asarray(logits)[:, :6], -np.inf), -1)
+    np.testing.assert_array_equal(greedy[:, 0], mode0)
 
 
 def test_split_rejects_wrong_width():

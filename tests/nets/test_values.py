@@ -1,4 +1,7 @@
-"""Value heads: PopArt's output-preserving rescale, HL-Gauss, SPP / adaptive pooling."""
+"""Value heads: PopArt's output-preserving rescale, HL-Gauss, SPP / adaptive pooling.
+
+The costlier tests compute their arrays in one `fast_jit` program (eager ops compile one by
+one at the default optimisation level; see `tests.nets.netutil`)."""
 
 import jax
 import jax.numpy as jnp
@@ -6,29 +9,40 @@ import numpy as np
 
 from jaxrts.nets import value_heads as vh
 from jaxrts.nets.blocks import adaptive_avg_pool
+from tests.nets.netutil import fast_jit
 
 
-def _critic_params(kind="conv", shape=(4, 8, 8, 48)):
-    critic = vh.Critic(kind)
-    h = jax.random.normal(jax.random.PRNGKey(0), shape)
-    return critic, h, critic.init(jax.random.PRNGKey(1), h)
+ALPHAS = (0.5, 0.3, 3e-4)
 
 
 def test_popart_rescale_leaves_denormalised_values_unchanged():
-    critic, h, cp = _critic_params()
-    params = {"params": {"critic_shaped": cp["params"], "critic_cost": cp["params"]}}
-    stats = vh.PopArtStats.create()
-    apply = jax.jit(lambda p: critic.apply({"params": p["params"]["critic_shaped"]}, h)[:, 0])
-    before = vh.popart_denormalize(stats, apply(params))
-    # targets on a very different scale, with a large alpha so the statistics move a lot
-    for i, alpha in enumerate((0.5, 0.3, 3e-4)):
-        targets = 100.0 * jax.random.normal(jax.random.PRNGKey(10 + i), (256,)) + 40.0
-        params, new = vh.popart_update(params, stats, targets, "shaped", alpha)
-        assert abs(float(new.mu) - float(stats.mu)) > 1e-3
-        after = vh.popart_denormalize(new, apply(params))
+    critic = vh.Critic("conv")
+
+    @fast_jit
+    def run(key):
+        k0, k1 = jax.random.split(key)
+        h = jax.random.normal(k0, (4, 8, 8, 48))
+        cp = critic.init(k1, h)
+        params = {"params": {"critic_shaped": cp["params"], "critic_cost": cp["params"]}}
+        apply = lambda p: critic.apply({"params": p["params"]["critic_shaped"]}, h)[:, 0]
+        stats = vh.PopArtStats.create()
+        before = vh.popart_denormalize(stats, apply(params))
+        steps = []
+        # targets on a very different scale, with a large alpha so the statistics move a lot
+        for i, alpha in enumerate(ALPHAS):
+            targets = 100.0 * jax.random.normal(jax.random.PRNGKey(10 + i), (256,)) + 40.0
+            params, new = vh.popart_update(params, stats, targets, "shaped", alpha)
+            steps.append((stats.mu, new.mu, vh.popart_denormalize(new, apply(params))))
+            stats = new
+        return cp, params, before, steps
+
+    cp, params, before, steps = run(jax.random.PRNGKey(1))
+    for old_mu, new_mu, after in steps:
+        assert abs(float(new_mu) - float(old_mu)) > 1e-3
         np.testing.assert_allclose(after, before, rtol=1e-5, atol=1e-5)
-        stats = new
-    # only the named head's output layer changed
+    # the rescale did change the output layer, and only the named head's
+    assert not np.allclose(params["params"]["critic_shaped"]["out"]["kernel"],
+                           cp["params"]["out"]["kernel"])
     np.testing.assert_array_equal(params["params"]["critic_cost"]["out"]["kernel"],
                                   cp["params"]["out"]["kernel"])
     np.testing.assert_array_equal(params["params"]["critic_shaped"]["hidden"]["kernel"],
@@ -49,17 +63,22 @@ def test_hl_gauss_round_trip_and_loss():
     hl = vh.HLGauss()
     assert hl.bins == 255 and hl.sigma == 0.75
     returns = jnp.array([-500.0, -20.0, -1.5, -0.1, 0.0, 0.3, 1.0, 7.0, 99.0, 800.0])
-    probs = vh.hl_gauss_target(returns)
+
+    @fast_jit
+    def run(returns):
+        probs = vh.hl_gauss_target(returns)
+        # logits equal to the log-target decode to the same value, and minimise the loss
+        logits = jnp.log(probs + 1e-30)
+        return (probs, vh.hl_gauss_decode_probs(probs), vh.hl_gauss_value(logits),
+                vh.hl_gauss_loss(logits, returns),
+                vh.hl_gauss_loss(jnp.roll(logits, 5, axis=-1), returns), hl.centers)
+
+    probs, decoded, value, best, worse, c = (np.asarray(x) for x in run(returns))
     np.testing.assert_allclose(probs.sum(-1), 1.0, rtol=1e-5)
-    np.testing.assert_allclose(vh.hl_gauss_decode_probs(probs), returns, rtol=1e-4, atol=1e-4)
-    # logits equal to the log-target decode to the same value, and minimise the loss
-    logits = jnp.log(probs + 1e-30)
-    np.testing.assert_allclose(vh.hl_gauss_value(logits), returns, rtol=1e-4, atol=1e-4)
-    best = vh.hl_gauss_loss(logits, returns)
-    worse = vh.hl_gauss_loss(jnp.roll(logits, 5, axis=-1), returns)
-    assert np.all(np.asarray(worse) > np.asarray(best))
+    np.testing.assert_allclose(decoded, returns, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(value, returns, rtol=1e-4, atol=1e-4)
+    assert np.all(worse > best)
     # Eq. 9.6: the target is a Gaussian of width 0.75 around symlog(G)
-    c = np.asarray(hl.centers)
     y = np.sign(7.0) * np.log1p(7.0)
     p = np.exp(-((c - y) ** 2) / (2 * 0.75 ** 2))
     np.testing.assert_allclose(probs[7], p / p.sum(), rtol=1e-4, atol=1e-7)
@@ -79,11 +98,15 @@ def test_adaptive_pool_matches_pytorch_bins():
 
 
 def test_spp_critic_has_21_bins_per_channel_on_any_map():
-    for shape in ((2, 9, 8, 48), (2, 32, 32, 48)):
-        z = vh.spp(jax.random.normal(jax.random.PRNGKey(0), shape))
-        assert z.shape == (2, 48 * 21)
     critic = vh.Critic("conv", use_spp=True)
-    p = critic.init(jax.random.PRNGKey(0), jnp.zeros((1, 16, 16, 48)))
+
+    @fast_jit
+    def run(key):
+        zs = [vh.spp(jax.random.normal(key, shape)) for shape in ((2, 9, 8, 48), (2, 32, 32, 48))]
+        p = critic.init(key, jnp.zeros((1, 16, 16, 48)))
+        return zs, p, critic.apply(p, jnp.ones((3, 9, 8, 48)))
+
+    zs, p, out = run(jax.random.PRNGKey(0))
+    assert [z.shape for z in zs] == [(2, 48 * 21)] * 2
     assert p["params"]["hidden"]["kernel"].shape == (64 * 21, 64)
-    out = critic.apply(p, jnp.ones((3, 9, 8, 48)))
-    assert out.shape == (3, 1)
+    assert out.shape == (3, 1) and np.isfinite(out).all()
