@@ -23,17 +23,38 @@ def jax_cache_dir() -> Path:
     return (Path(base) / "jax" if base else REPO_ROOT / ".jax_cache") / "lru"
 
 
-def pytest_configure(config):
+def configure_jax_cache() -> Path:
+    """Point JAX's persistent compilation cache at `jax_cache_dir()`, for this process and for
+    the test subprocesses (which call it too). Every writer must use the same settings: an
+    entry written without the size limit has no access-time file, and then every later write
+    by a process with the limit fails (its eviction scan reads each entry's access time), so
+    nothing more is cached. Entries left without one (by an older checkout, or a process
+    killed between the two writes) get one here."""
+    import time
+
     import jax
 
     path = jax_cache_dir()
     path.mkdir(parents=True, exist_ok=True)
+    now = time.time_ns().to_bytes(8, "little")
+    for entry in path.glob("*-cache"):
+        atime = entry.with_name(entry.name[: -len("-cache")] + "-atime")
+        if not atime.exists():
+            try:
+                atime.write_bytes(now)
+            except OSError:
+                pass
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     # A size limit turns on the cache's LRU eviction and, with it, the file lock that lets the
     # test processes of `pytest -n 2` read and write the cache at the same time.
     jax.config.update("jax_compilation_cache_max_size", 8 * 2**30)
+    return path
+
+
+def pytest_configure(config):
+    configure_jax_cache()
 
 
 @pytest.fixture(scope="session")

@@ -26,9 +26,8 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 LEARN_SCRIPT = r"""
 import json, sys, time
 import jax
-from tests.conftest import jax_cache_dir
-jax.config.update("jax_compilation_cache_dir", str(jax_cache_dir()))
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+from tests.conftest import configure_jax_cache
+configure_jax_cache()
 from jaxrts.train import ppo, trainer as T
 from jaxrts.train.rollout import registry_bots
 from tests.train.test_learning import LEARN, EVAL_GAMES
