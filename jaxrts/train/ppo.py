@@ -12,10 +12,8 @@ One PPO *update* is, inside `jit`:
 `Trainer.update_chunk(runner, n)` runs n updates as one `lax.scan` (the host loop's chunk);
 `train(key)` runs all of them. Everything is a pure function of the `RunnerState` (network and
 optimiser state, env and bot states, running episode accumulators, MCW win-rate windows, PRNG key,
-update counter), so `train_seeds` trains several seeds in one call (`jax.vmap(train)`, or
-`lax.map` where the vmapped program misbehaves: on jax 0.10.2's CPU runtime its execution has been
-seen to wedge with every thread parked, see tests/train/test_ppo.py) and a run cut into chunks is
-bit-identical to one that is not.
+update counter), so `train_seeds` trains several seeds in one call (their updates vmapped) and a
+run cut into chunks is bit-identical to one that is not.
 
 Supported Table 9.2 mechanisms: `--hierarchical-mask`, `--autoregressive`, `--gelu`,
 `--spp-critic` (network options), `--pae-keep`, `--prioritized-sampling` (MCW), `--reward-schedule`,
@@ -334,11 +332,19 @@ def make_train(config: TrainConfig, **kwargs) -> Callable:
 
 
 def train_seeds(trainer: Trainer, keys, mode: str = "vmap"):
-    """Train one seed per key in one call: `jax.vmap(train)` (mode "vmap", the fast path on
-    accelerators) or `lax.map(train)` (mode "map": the seeds one after another inside one
-    compiled program, for CPUs where the vmapped program is not usable, see tests/train)."""
+    """Train one seed per key in one call: the updates of all seeds vmapped (mode "vmap", the
+    fast path) or the whole runs one after another inside one compiled program (mode "map").
+
+    In mode "vmap" the seeds' initial states are built one seed at a time (`lax.map` over
+    `init`) and only the updates are vmapped. Batching `init` would batch the QR decompositions
+    of the orthogonal initialiser, and on XLA:CPU (jax 0.10.2) a batched QR splits its batch
+    over the intra-op thread pool from inside that pool's own threads: with several QRs in
+    flight every pool thread waits on work queued behind it and the program never finishes
+    (seen as every thread parked on a futex, native stacks in `jax::ParallelBatchMap` under
+    `QrFactorization`). The result is the same function of the keys either way."""
     if mode == "vmap":
-        return jax.vmap(trainer.train)(keys)
+        runners = jax.lax.map(trainer.init, keys)
+        return jax.vmap(lambda r: trainer.update_chunk(r, trainer.config.num_updates))(runners)
     if mode == "map":
         return jax.lax.map(trainer.train, keys)
     raise ValueError(f"train_seeds: mode must be 'vmap' or 'map', got {mode!r}")

@@ -219,7 +219,9 @@ def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None
             (run_dir / HISTORY_FILE).write_text(json.dumps(history, indent=1))
         final = None
         if final_eval and update >= config.num_updates and config.final_eval_games:
-            final_evaluator = make_evaluator(trainer, bots, names, config.final_eval_games, config.eval_deterministic)
+            final_evaluator = (evaluator if evaluator is not None and config.final_eval_games == config.eval_games
+                               else make_evaluator(trainer, bots, names, config.final_eval_games,
+                                                   config.eval_deterministic))
             final = final_evaluator(runner.params, _eval_key(config, -1 & 0x7FFFFFFF))
             (run_dir / "final_eval.json").write_text(json.dumps(final, indent=1))
             if stream is not None:

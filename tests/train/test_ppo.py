@@ -4,9 +4,6 @@ MCW windows keep the last W outcomes, unsupported flags are refused by name."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -23,7 +20,6 @@ def passive(key, params, state, bot_state, player):
     return ActionList.empty(params.num_slots), bot_state
 
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 
 BOTS = {"passiveAI": (passive, lambda p: ())}
 
@@ -61,40 +57,17 @@ def _check_seed_results(res, n_seeds=3):
     np.testing.assert_array_equal(np.asarray(metrics["length_sum"])[:, 0], np.full((n_seeds, 2), 12.0))
 
 
-def test_three_seeds_in_one_call_differ_and_rerun_is_bit_identical(trainer):
-    """Three seeds in one compiled call (`ppo.train_seeds`, `lax.map` over seeds on CPU)."""
+@pytest.mark.parametrize("mode", ["vmap", pytest.param("map", marks=pytest.mark.slow)])
+def test_three_seeds_in_one_call_differ_and_rerun_is_bit_identical(trainer, mode):
+    """Three seeds in one compiled call (`ppo.train_seeds`: the updates vmapped over seeds, or
+    with mode "map" the runs one after another): the seeds' results differ, the same call gives
+    the same bits again."""
     keys = ppo.seed_keys(SMALL.replace(num_seeds=3))
-    f = jax.jit(lambda k: ppo.train_seeds(trainer, k, mode="map"))
+    f = jax.jit(lambda k: ppo.train_seeds(trainer, k, mode=mode))
     res, res2 = jax.device_get(f(keys)), jax.device_get(f(keys))
     for a, b in zip(_leaves(res), _leaves(res2)):
         np.testing.assert_array_equal(a, b)
     _check_seed_results(res)
-
-
-# jax.vmap over seeds runs in a subprocess: on this jax (0.10.2, CPU) executing the vmapped
-# program has been seen to wedge (every XLA thread parked on a futex, no CPU used) both with and
-# without --xla_cpu_multi_thread_eigen=false; a plain network under vmap does not. Until that is
-# understood the vmapped variant is a slow test with a timeout (GPU runs use mode="vmap").
-VMAP_SCRIPT = r"""
-import json
-import jax, numpy as np
-from tests.train.test_ppo import SMALL, BOTS, _check_seed_results, _leaves
-from jaxrts.train import ppo
-trainer = ppo.make_trainer(SMALL, bots=BOTS)
-keys = ppo.seed_keys(SMALL.replace(num_seeds=3))
-f = jax.jit(lambda k: ppo.train_seeds(trainer, k, mode="vmap"))
-res, res2 = jax.device_get(f(keys)), jax.device_get(f(keys))
-assert all(np.array_equal(a, b) for a, b in zip(_leaves(res), _leaves(res2)))
-_check_seed_results(res)
-print("ok")
-"""
-
-
-@pytest.mark.slow
-def test_three_seeds_vmapped():
-    proc = subprocess.run([sys.executable, "-c", VMAP_SCRIPT], cwd=REPO_ROOT, capture_output=True, text=True,
-                          timeout=1800)
-    assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-4000:]
 
 
 def test_chunked_run_equals_uncut_run(trainer, train_jit):
