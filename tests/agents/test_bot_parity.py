@@ -74,29 +74,47 @@ def _poly(vals, mult) -> np.uint32:
     return np.sum(vals * powers, axis=-1, dtype=np.uint32)
 
 
-def java_entries_fp(entries) -> np.uint32:
-    if not entries:
-        return np.uint32(0)
-    rows = _poly(np.array(entries, np.int64), _M) + np.uint32(1)
-    return _poly(rows, _Q)
+_MASK = 0xFFFFFFFF
+_POWERS: dict = {}
 
 
-def java_state_fp(c: dict) -> np.uint32:
-    units = c["units"]
+def _powers(mult: int, k: int) -> list:
+    """mult^1 .. mult^k mod 2^32 (cached, grown on demand)."""
+    p = _POWERS.setdefault(mult, [])
+    while len(p) < k:
+        p.append((p[-1] if p else 1) * mult & _MASK)
+    return p
+
+
+def _poly_py(vals, mult: int) -> int:
+    """`_poly` of one row in plain Python: the Java side hashes a dozen small rows per cycle,
+    where numpy's per-call overhead costs more than the arithmetic (this runs for every cycle
+    of every Java game, in the thread that competes with the JAX batch)."""
+    return sum((v & _MASK) * p for v, p in zip(vals, _powers(mult, len(vals)))) & _MASK
+
+
+def java_entries_fp(entries) -> int:
+    """`runner.entries_fingerprint` of a Java entry list."""
+    return _poly_py([_poly_py(e, int(_M)) + 1 & _MASK for e in entries], int(_Q))
+
+
+def java_state_fp(c: dict) -> int:
+    """`runner.state_fingerprint` of a `JavaGame.canonical()` snapshot."""
+    m, q = int(_M), int(_Q)
     rows = []
-    for u in units:
+    for u in c["units"]:
         a = u["action"]
-        base = [u["type"], u["owner"], u["x"], u["y"], u["hp"], u["resources"]]
+        row = [u["type"], u["owner"], u["x"], u["y"], u["hp"], u["resources"]]
         if a is None:
-            rows.append(base + [0] + [-1] * 7)
+            row += [0, -1, -1, -1, -1, -1, -1, -1]
         else:
-            rows.append(base + [1, a["type"], a["param"], a["produce_type"], a["target_x"],
-                                a["target_y"], a["start"], a["duration"]])
-    units_h = _poly(_poly(np.array(rows, np.int64), _M) + np.uint32(1), _Q) if rows else 0
-    order = c["assignment_order"]
-    assign_h = _poly(np.array(order, np.int64) + 1, _Q) if order else np.uint32(0)
-    head = _poly([c["time"], c["resources"][0], c["resources"][1], len(units)], _M)
-    return _poly(np.array([head, units_h, assign_h], np.uint32), _Q)
+            row += [1, a["type"], a["param"], a["produce_type"], a["target_x"], a["target_y"],
+                    a["start"], a["duration"]]
+        rows.append(_poly_py(row, m) + 1 & _MASK)
+    units_h = _poly_py(rows, q)
+    assign_h = _poly_py([o + 1 for o in c["assignment_order"]], q)
+    head = _poly_py([c["time"], c["resources"][0], c["resources"][1], len(c["units"])], m)
+    return _poly_py([head, units_h, assign_h], q)
 
 
 def java_bot(name, utt):
@@ -116,7 +134,7 @@ def play_java(map_path: str, bot0: str, bot1: str, cap: int):
     while not g.gameover() and g.time < cap:
         e0, e1 = g.step_bots(b0, b1)
         fps.append((java_entries_fp(e0), java_entries_fp(e1), java_state_fp(g.canonical())))
-    return np.array(fps, np.uint32).reshape(-1, 3), g.time, g.winner()
+    return np.array(fps, np.uint64).astype(np.uint32).reshape(-1, 3), g.time, g.winner()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -217,6 +235,17 @@ def check_map(map_path: str, pairs):
                             f"jax=({int(cycles[i])}, {int(winner[i])})")
     assert not failures, "\n".join(failures)
     return lengths
+
+
+def test_python_poly_equals_numpy_poly():
+    """The plain-Python row hash the Java side uses equals the numpy definition (`_poly`, the
+    same formula as `runner._poly`), negative values and wrap-around included."""
+    rng = np.random.default_rng(0)
+    for k in (0, 1, 7, 14, 40):
+        for _ in range(20):
+            vals = rng.integers(-5, 2**31, k)
+            for mult in (_M, _Q):
+                assert _poly_py([int(v) for v in vals], int(mult)) == int(_poly(vals, mult))
 
 
 def test_fingerprints_see_every_field():
