@@ -24,6 +24,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxrts.agents import primitives as P
 from jaxrts.agents.abstraction import init_bot_state
 from jaxrts.agents.rush import BotSpec, scripted_policy
 from jaxrts.env import game
@@ -68,8 +69,7 @@ def state_fingerprint(state: GameState):
     action, assignment insertion order), computed from the JAX state as
     `compare.canonical_from_jax` lays it out."""
     n = state.alive.shape[0]
-    big = jnp.iinfo(jnp.int32).max
-    order = jnp.argsort(jnp.where(state.alive, state.creation_key, big))
+    order = P.argsort_valid(state.creation_key, state.alive)
     pos = jnp.zeros((n,), jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))
     alive = state.alive[order]
     busy = state.busy[order] & alive
@@ -90,7 +90,7 @@ def state_fingerprint(state: GameState):
     units_h = jnp.sum(jnp.where(alive, (_poly(rows, _M) + 1) * powers, 0), dtype=jnp.uint32)
     # Assignment order: list positions of the busy units, by insertion.
     sbusy = state.busy & state.alive
-    aorder = jnp.argsort(jnp.where(sbusy, state.action_seq, big))
+    aorder = P.argsort_valid(state.action_seq, sbusy)
     valid = sbusy[aorder]
     assign_h = jnp.sum(jnp.where(valid, (pos[aorder].astype(jnp.uint32) + 1) * powers, 0),
                        dtype=jnp.uint32)
