@@ -3,12 +3,15 @@ by the compiled PPO loop for a fixed step budget beats PassiveAI in at least 80%
 at least 30 points more than the untrained (random) policy, both measured with the thesis's
 evaluation protocol (half the games on each seat, stochastic sampling, every game played out).
 
-NOT YET CALIBRATED: the step budget below has not been run to completion (the shared CPU was too
-loaded to train it before the deadline), so the test is marked slow until it has been; then it
-belongs in the default (CI) set if it fits the issue's 10-minute budget.
+Measured on the 2-core CPU (2026-12-15, quiet): the untrained network wins 27/40, the trained
+one 39/40 after 79,872 steps (188 s of training, 221 s for the whole test), exactly the 30
+points the issue asks for. The points are compared as game counts (both sides play the same
+number of games), so "at least 30 points" is not lost to float rounding. It stays under `slow`:
+at the boundary a CPU whose XLA code rounds differently could fall one game short, and its
+3-4 minutes do not fit beside the other training tests in the issue's CI budget.
 
-It runs in a subprocess with XLA's multi-threaded Eigen pool off (see test_ppo.py: the CPU
-runtime can wedge on the vmapped engine), so it also runs when the suite has already started JAX.
+It runs in a subprocess with XLA's multi-threaded Eigen pool off, the setting it was calibrated
+with (float results, and so the games, can depend on the threading).
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ from jaxrts.train.config import TrainConfig  # noqa: E402
 
 LEARN = TrainConfig(exp_name="learning-test", map="maps/8x8/basesWorkers8x8A.xml", architecture="unet",
                     arch_channels=8, opponents="passiveAI:16", max_steps=1000, num_steps=64,
-                    num_minibatches=4, update_epochs=2, learning_rate=1e-3, total_timesteps=150_000)
+                    num_minibatches=4, update_epochs=4, learning_rate=5e-3, total_timesteps=80_000)
 EVAL_GAMES = 40
 
 
@@ -68,4 +71,4 @@ def test_trained_policy_beats_passive_ai():
           f"({res['train_s']:.0f} s training)")
     assert res["trained"]["games"] == EVAL_GAMES
     assert trained_wr >= 0.8, res
-    assert trained_wr >= random_wr + 0.3, res
+    assert res["trained"]["wins"] - res["random"]["wins"] >= round(0.3 * EVAL_GAMES), res
