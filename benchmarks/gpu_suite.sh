@@ -12,7 +12,9 @@
 # Every setting runs with both slot capacities (CAPACITY, default cells,economic: load_map's
 # max_units=None, one slot per cell, and max_units="economic", maps.economic_capacity).
 #
-# Budget: the whole suite stays under 8 minutes. Settings run num_envs-major in the order below
+# Budget: the whole suite stays under 8 minutes: the env part BUDGET_S + 60 s, then the training
+# part (benchmarks/train_throughput.py: GridNet and UECD PPO updates on basesWorkers16x16A at
+# TRAIN_ENVS envs x TRAIN_STEPS steps) cut off at TRAIN_BUDGET_S, keeping the rows it finished. Settings run num_envs-major in the order below
 # (both maps and both capacities at each num_envs), each in a fresh process (compile time and
 # peak memory are its own); a setting not started within BUDGET_S seconds is skipped and reported
 # as skipped, and a running one is cut off at BUDGET_S + 60 s. The game-phase run (one whole
@@ -23,7 +25,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-BUDGET_S=${BUDGET_S:-380}
+BUDGET_S=${BUDGET_S:-300}
+TRAIN_BUDGET_S=${TRAIN_BUDGET_S:-110}
+TRAIN_ENVS=${TRAIN_ENVS:-1024,4096}
+TRAIN_STEPS=${TRAIN_STEPS:-64}
 ENVS=${ENVS:-4096,65536,16384,1024,256,1}
 CAPACITY=${CAPACITY:-cells,economic}
 PHASE_ENVS=${PHASE_ENVS:-4096}
@@ -64,4 +69,7 @@ mkdir -p "$dest"
   --title "Env throughput of jaxrts on a GPU (JAX only)" \
   --out "$dest/BENCHMARKS_GPU.md" --json "$dest/BENCHMARKS_GPU.json" \
   2>&1 | tee "$dest/BENCHMARKS_GPU.log"
-echo "wrote $dest/BENCHMARKS_GPU.md"
+timeout "$TRAIN_BUDGET_S" "$PYTHON" benchmarks/train_throughput.py --envs "$TRAIN_ENVS" \
+  --num-steps "$TRAIN_STEPS" --num-minibatches 4 --warmup --json "$dest/BENCHMARKS_GPU_train.json" \
+  2>&1 | tee "$dest/BENCHMARKS_GPU_train.md" || echo "train benchmark cut off after $TRAIN_BUDGET_S s"
+echo "wrote $dest/BENCHMARKS_GPU.md and $dest/BENCHMARKS_GPU_train.md"
