@@ -82,11 +82,11 @@ def java():
 _COSTLIEST_FIRST = (
     "tests/agents/test_bot_parity.py",  # 700 s
     "tests/train/test_trainer.py",  # 390 s
-    "tests/nets/test_shapes.py",  # 300 s
     "tests/train/test_policy.py",  # 300 s
     "tests/train/test_ppo.py",  # 240 s
     "tests/env/test_gym_bridge.py",  # 240 s
     "tests/env/test_masks.py",  # 220 s
+    "tests/nets/test_shapes.py",  # 200 s
     "tests/env/test_game.py",  # 180 s
     "tests/env/test_differential.py",  # 175 s
 )

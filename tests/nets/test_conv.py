@@ -9,6 +9,7 @@ import pytest
 from jax import lax
 
 from jaxrts.nets import blocks, conv
+from tests.nets.netutil import fast_jit
 
 DN = ("NHWC", "HWIO", "NHWC")
 CASES = [  # (kernel, strides, padding, lhs_dilation): every form the blocks use, plus string padding
@@ -32,7 +33,7 @@ def test_im2col_equals_xla_convolution_and_its_gradients(k, strides, padding, di
         def loss(x, w):
             y = f(x, w, strides, padding, lhs_dilation=dilation, dimension_numbers=dn)
             return jnp.sum(jnp.sin(y)), y
-        (_, y), grads = jax.jit(jax.value_and_grad(loss, argnums=(0, 1), has_aux=True))(x, w)
+        (_, y), grads = fast_jit(jax.value_and_grad(loss, argnums=(0, 1), has_aux=True))(x, w)
         return y, grads
 
     y_ref, g_ref = run(lax.conv_general_dilated)
