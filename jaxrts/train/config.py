@@ -285,6 +285,9 @@ class TrainConfig:
     """Continue the run in run_dir/exp_name from its latest checkpoint."""
     replay_gif: str | None = None
     """After training, render one evaluation game (learner on P0 vs the first eval bot) to this GIF."""
+    xla_fast_compile: bool = False
+    """Compile the run's programs with `jaxrts.compile_options.FAST_COMPILE` (about 3x faster
+    compiles on CPU, slower steps): for smoke runs and tests, not for real training."""
 
     # ------------------------------------------------------------------------------------------
     # Derived quantities (not fields: they follow from the fields above).

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxrts.compile_options import jit
 from jaxrts.env import env as env_lib
 from jaxrts.train import checkpoint as ckpt
 from jaxrts.train import ppo
@@ -82,7 +83,7 @@ def make_evaluator(trainer: ppo.Trainer, bots: dict, names: tuple[str, ...], num
         _, _, finished, outcome, _, _ = jax.lax.while_loop(cond, body, init)
         return finished, outcome
 
-    evaluate_jit = jax.jit(evaluate)
+    evaluate_jit = jit(evaluate, trainer.config.xla_fast_compile)
     gi = batch.group_index()
 
     def run_eval(params, key) -> dict:
@@ -130,7 +131,7 @@ def render_replay(trainer: ppo.Trainer, params, bots: dict, bot: str, path, seat
         _, (games, done, winner) = jax.lax.scan(step, (obs, state), jax.random.split(key, steps))
         return games, done, winner
 
-    games, done, winner = jax.device_get(jax.jit(play)(params, key))
+    games, done, winner = jax.device_get(jit(play, trainer.config.xla_fast_compile)(params, key))
     end = int(np.argmax(done)) if done.any() else steps - 1
     seq = render.frames(games)[: end + 1]
     frames = render.save_gif(seq, env_params.game, path, fps=fps)
@@ -187,7 +188,7 @@ def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None
         if ckpt.list_checkpoints(run_dir):
             raise ConfigError(f"run directory {run_dir} already has checkpoints: pass --resume to continue "
                               "it or choose another exp_name")
-        runner = jax.jit(trainer.init)(key)
+        runner = jit(trainer.init, config.xla_fast_compile)(key)
     save_config(config, run_dir)
     logger = RunLogger(run_dir, config.num_updates * config.batch_size, enabled=tensorboard, stream=stream)
     group_names = [f"{g.name}" if g.kind == "bot" else "selfplay" for g in trainer.batch.groups]
@@ -201,7 +202,7 @@ def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None
         while update < config.num_updates and (max_chunks is None or done_chunks < max_chunks):
             n = min(config.updates_per_chunk, config.num_updates - update)
             if n not in chunks:
-                chunks[n] = jax.jit(lambda r, _n=n: trainer.update_chunk(r, _n))
+                chunks[n] = jit(lambda r, _n=n: trainer.update_chunk(r, _n), config.xla_fast_compile)
             t0 = time.time()
             runner, metrics = chunks[n](runner)
             metrics = jax.device_get(metrics)

@@ -27,6 +27,7 @@ import jax
 import numpy as np
 import pytest
 
+from jaxrts.compile_options import jit
 from jaxrts.train import checkpoint as ck
 from jaxrts.train import policy as P
 from jaxrts.train import trainer as T
@@ -96,7 +97,7 @@ def test_load_policy_round_trips_params_and_observes_as_training(run):
         return out
 
     keys = jax.random.split(jax.random.PRNGKey(11), games.time.shape[0])
-    out = jax.device_get(jax.jit(jax.vmap(check))(games, keys))
+    out = jax.device_get(jit(jax.vmap(check), fast=True)(games, keys))
     for name, pair in out.items():
         if name == "sample_other_key":
             continue

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxrts.compile_options import jit
 from jaxrts.env.state import ActionList
 from jaxrts.train import ppo
 from jaxrts.train.config import ConfigError, TrainConfig
@@ -25,7 +26,7 @@ BOTS = {"passiveAI": (passive, lambda p: ())}
 
 SMALL = TrainConfig(map="maps/8x8/basesWorkers8x8A.xml", architecture="unet", arch_channels=8,
                     opponents="passiveAI:2", num_selfplay_envs=2, num_steps=8, num_minibatches=2,
-                    update_epochs=2, total_timesteps=2 * 4 * 8, max_steps=6)
+                    update_epochs=2, total_timesteps=2 * 4 * 8, max_steps=6, xla_fast_compile=True)
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +36,7 @@ def trainer():
 
 @pytest.fixture(scope="module")
 def train_jit(trainer):
-    return jax.jit(trainer.train)
+    return jit(trainer.train, fast=True)
 
 
 def _leaves(tree):
@@ -63,7 +64,7 @@ def test_three_seeds_in_one_call_differ_and_rerun_is_bit_identical(trainer, mode
     with mode "map" the runs one after another): the seeds' results differ, the same call gives
     the same bits again."""
     keys = ppo.seed_keys(SMALL.replace(num_seeds=3))
-    f = jax.jit(lambda k: ppo.train_seeds(trainer, k, mode=mode))
+    f = jit(lambda k: ppo.train_seeds(trainer, k, mode=mode), fast=True)
     res, res2 = jax.device_get(f(keys)), jax.device_get(f(keys))
     for a, b in zip(_leaves(res), _leaves(res2)):
         np.testing.assert_array_equal(a, b)
@@ -73,8 +74,8 @@ def test_three_seeds_in_one_call_differ_and_rerun_is_bit_identical(trainer, mode
 def test_chunked_run_equals_uncut_run(trainer, train_jit):
     key = jax.random.PRNGKey(3)
     full, m_full = train_jit(key)
-    chunk1 = jax.jit(lambda r: trainer.update_chunk(r, 1))
-    runner = jax.jit(trainer.init)(key)
+    chunk1 = jit(lambda r: trainer.update_chunk(r, 1), fast=True)
+    runner = jit(trainer.init, fast=True)(key)
     runner, m1 = chunk1(runner)
     runner, m2 = chunk1(runner)
     for a, b in zip(_leaves(full), _leaves(runner)):
