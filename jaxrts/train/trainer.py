@@ -164,16 +164,25 @@ def _eval_key(config: TrainConfig, update: int):
 
 def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None = None,
         stream=sys.stdout, tensorboard: bool = True, max_chunks: int | None = None,
-        final_eval: bool = True) -> RunResult:
+        final_eval: bool = True, trainer: ppo.Trainer | None = None) -> RunResult:
     """Train (or, with `config.resume`, continue) the run `config.run_dir/config.exp_name`.
 
     `max_chunks` stops after that many chunks (as if interrupted; the checkpoint is written);
-    `final_eval=False` skips the end-of-training evaluation."""
+    `final_eval=False` skips the end-of-training evaluation. `trainer`: the `RunResult.trainer`
+    of an earlier run in this process whose config differs from `config` only in
+    `checkpoint.RESUME_FREE_FIELDS` (e.g. the interrupted run being resumed); its traced and
+    compiled programs are reused instead of built again."""
     if config.num_seeds != 1:
         raise ConfigError(f"num_seeds={config.num_seeds}: the host loop trains one seed; vmap "
                           "`ppo.make_train(config)` over `ppo.seed_keys(config)` for several")
     bots = rollout_lib.registry_bots() if bots is None else bots
-    trainer = ppo.make_trainer(config, policy=policy, bots=bots)
+    if trainer is None:
+        trainer = ppo.make_trainer(config, policy=policy, bots=bots)
+    else:
+        conflicts = ckpt.config_conflicts(trainer.config, config)
+        if conflicts:
+            raise ConfigError("run(trainer=...): the trainer was built for another computation: "
+                              + "; ".join(conflicts))
     run_dir = Path(config.run_dir) / config.exp_name
     key = jax.random.PRNGKey(config.seed)
     history: list[dict] = []
@@ -202,9 +211,9 @@ def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None
         while update < config.num_updates and (max_chunks is None or done_chunks < max_chunks):
             n = min(config.updates_per_chunk, config.num_updates - update)
             if n not in chunks:
-                chunks[n] = jit(lambda r, _n=n: trainer.update_chunk(r, _n), config.xla_fast_compile)
+                chunks[n] = jit(trainer.update_chunk, config.xla_fast_compile, static_argnums=1)
             t0 = time.time()
-            runner, metrics = chunks[n](runner)
+            runner, metrics = chunks[n](runner, n)
             metrics = jax.device_get(metrics)
             elapsed = time.time() - t0
             update += n

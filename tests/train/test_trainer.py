@@ -31,11 +31,14 @@ def test_resumed_run_is_bit_identical(tmp_path):
     gif = tmp_path / "replay.gif"
     full = T.run(cfg.replace(exp_name="full", replay_gif=str(gif)), bots=BOTS, stream=out)
     assert int(full.runner.update) == 3 and len(full.history) == 3
-    cut = T.run(cfg.replace(exp_name="cut"), bots=BOTS, stream=None, max_chunks=1)
+    # The cut and resumed runs reuse the full run's trainer (its traced programs): the same
+    # computation, as the config check below and the equal results show.
+    again = dict(bots=BOTS, stream=None, trainer=full.trainer)
+    cut = T.run(cfg.replace(exp_name="cut"), max_chunks=1, **again)
     assert int(cut.runner.update) == 1 and cut.final_eval is None
     with pytest.raises(ConfigError, match="--resume"):
-        T.run(cfg.replace(exp_name="cut"), bots=BOTS, stream=None)
-    resumed = T.run(cfg.replace(exp_name="cut", resume=True), bots=BOTS, stream=None)
+        T.run(cfg.replace(exp_name="cut"), **again)
+    resumed = T.run(cfg.replace(exp_name="cut", resume=True), **again)
     for a, b in zip(_leaves(full.runner), _leaves(resumed.runner)):
         np.testing.assert_array_equal(a, b)
     assert [h["update"] for h in resumed.history] == [1, 2, 3]
@@ -44,6 +47,9 @@ def test_resumed_run_is_bit_identical(tmp_path):
     # A resumed run with a changed hyperparameter is refused, naming it.
     with pytest.raises(ck.CheckpointError, match="learning_rate"):
         T.run(cfg.replace(exp_name="cut", resume=True, learning_rate=1e-3), bots=BOTS, stream=None)
+    # A trainer is only reused for the same computation.
+    with pytest.raises(ConfigError, match="another computation: learning_rate"):
+        T.run(cfg.replace(exp_name="cut", resume=True, learning_rate=1e-3), **again)
 
     run_dir = tmp_path / "full"
     assert load_config(run_dir) == cfg.replace(exp_name="full", replay_gif=str(gif))
