@@ -11,12 +11,15 @@ affected, and matrix products are not: the same gradient written as slices of th
 2-D NHWC / HWIO case Flax's `nn.Conv` uses (strides, explicit or string padding, input
 dilation for transposed convolutions); it computes the same sums as XLA's convolution, in
 another order (results agree to float rounding, ~1e-6). `for_backend` picks it on CPU and
-XLA's own convolution elsewhere (GPU convolutions are fast in loops and im2col costs memory).
+XLA's own convolution elsewhere (GPU convolutions are fast in loops and im2col costs memory);
+`forced("xla")` / `forced("im2col")` overrides that choice for the modules traced inside it (a
+benchmark that measures both on one machine, a test that needs XLA's op).
 """
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+import contextlib
+from typing import Callable, Iterator, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -74,8 +77,29 @@ def conv_general_dilated(lhs, rhs, window_strides: Sequence[int], padding, lhs_d
     return out
 
 
+IMPLEMENTATIONS = ("im2col", "xla")
+_forced: list[str] = []  # the innermost `forced(...)` block's choice last
+
+
 def for_backend(backend: str | None = None) -> Callable | None:
     """The convolution `nn.Conv` should use on `backend` (default: JAX's default backend):
-    `conv_general_dilated` (im2col) on CPU, None (XLA's convolution) elsewhere."""
+    `conv_general_dilated` (im2col) on CPU, None (XLA's convolution) elsewhere; inside a
+    `forced(impl)` block, `impl`'s whatever the backend."""
+    if _forced:
+        return conv_general_dilated if _forced[-1] == "im2col" else None
     backend = jax.default_backend() if backend is None else backend
     return conv_general_dilated if backend == "cpu" else None
+
+
+@contextlib.contextmanager
+def forced(impl: str) -> Iterator[None]:
+    """Within the block, `for_backend` answers `impl` ('im2col' or 'xla'). The choice is made
+    when a module is traced (Flax builds its `nn.Conv`s in `init` / `apply`), so a function must
+    be traced (jitted, lowered) inside the block; one traced before keeps its convolution."""
+    if impl not in IMPLEMENTATIONS:
+        raise ValueError(f"conv implementation {impl!r}: expected one of {IMPLEMENTATIONS}")
+    _forced.append(impl)
+    try:
+        yield
+    finally:
+        _forced.pop()
