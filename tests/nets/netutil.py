@@ -1,17 +1,22 @@
 """Shared helpers of the network tests: cheap parameters and game-like observations.
 
-Compiling is most of these tests' time on a 2-core CI runner, so they (1) compile with XLA's
-backend optimisation level 0 and without the CPU backend's MLIR fusion emitters (the same
-program, optimised less and emitted by the older elemental emitters: fine for correctness
-tests, never for benchmarks; measured on UECD's vmapped `act` at 16x16, 2026-12-15 under load,
-the fusion emitters off cut its compile by 40-50% and its gradient program's from 15.5 to 10.5
-CPU seconds, while `xla_llvm_disable_expensive_passes` changed nothing), (2) run every
-computation inside `fast_jit` (eager JAX compiles each primitive alone at the default, slow
-optimisation level: the eager head tests took 3x longer), and (3) fill parameters from
-`jax.eval_shape` with fan-in-scaled normal draws made by NumPy on the host, instead of running
-the orthogonal initialiser (whose QR decompositions take longer to compile than the network)
-or a jitted filler (one compile of some 150 random draws per architecture, 20-35 s);
-`test_shapes` checks the real initialiser once."""
+Compiling is most of these tests' time on a 2-core CI runner, so they (1) compile with
+`FAST`: XLA's backend optimisation level 0, without the CPU backend's MLIR fusion emitters, and
+the LLVM module compiled as one piece (the same program, optimised less, emitted by the older
+elemental emitters: fine for correctness tests, never for benchmarks). Measured on UECD's
+vmapped `act` at 16x16, 2026-12-15 under load: the fusion emitters off cut its compile by
+40-50% and its gradient program's from 15.5 to 10.5 CPU seconds (while
+`xla_llvm_disable_expensive_passes` changed nothing); `xla_cpu_parallel_codegen_split_count`
+1 instead of the default split into pieces for parallel codegen (module cloning and bitcode
+round trips that buy nothing on 2 shared cores) cut UECD's forward compile from 3.3-4.3 to
+2.2-2.9 CPU seconds with the im2col convolution and from 0.85-1.0 to 0.57-0.94 with XLA's
+(load 6.5). They (2) run every computation inside `fast_jit` (eager JAX compiles each
+primitive alone at the default, slow optimisation level: the eager head tests took 3x longer),
+and (3) fill parameters from `jax.eval_shape` with fan-in-scaled normal draws made by NumPy on
+the host (`fill`), instead of running the orthogonal initialiser (whose QR decompositions take
+longer to compile than the network; inside the autoregressive head's test program they were
+half its compile) or a jitted filler (one compile of some 150 random draws per architecture,
+20-35 s); `test_shapes` checks the real initialiser once."""
 
 from __future__ import annotations
 
@@ -21,7 +26,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-FAST = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
+FAST = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False,
+        "xla_cpu_parallel_codegen_split_count": 1}
 
 
 def fast_jit(f, **kw):
@@ -29,10 +35,16 @@ def fast_jit(f, **kw):
 
 
 def random_params(net, obs_shape, seed=0):
-    """Parameters of `net` for observations of `obs_shape`: ones for LayerNorm scales, small
-    normal biases and 1-D leaves, fan-in-scaled normal kernels (so activations keep their
-    scale through the deep U-Nets); drawn by NumPy, deterministically from `seed`."""
-    shapes = jax.eval_shape(net.init, jax.random.PRNGKey(0), jnp.zeros(obs_shape, jnp.float32))
+    """Parameters of `net` for observations of `obs_shape`, drawn by `fill`."""
+    obs = jax.ShapeDtypeStruct(obs_shape, jnp.float32)
+    return fill(jax.eval_shape(net.init, jax.random.PRNGKey(0), obs), seed)
+
+
+def fill(shapes, seed=0):
+    """Arrays for a tree of parameter shapes (`jax.eval_shape` of an `init`): ones for
+    LayerNorm scales, small normal biases and 1-D leaves, fan-in-scaled normal kernels (so
+    activations keep their scale through the deep U-Nets); drawn by NumPy, deterministically
+    from `seed`."""
     leaves, tree = jax.tree_util.tree_flatten_with_path(shapes)
     rng = np.random.default_rng(seed)
     out = []

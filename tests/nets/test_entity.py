@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from jaxrts.nets import entity, layout
-from tests.nets.netutil import fast_jit
+from tests.nets.netutil import fast_jit, fill
 
 
 def test_scatter_sums_units_that_fall_in_one_cell():
@@ -82,16 +82,21 @@ def test_transformer_tokens_see_their_cell_and_padding_is_inert():
     does not change the valid tokens' outputs (it is masked as a key)."""
     et, et8 = entity.EntityTransformer(max_tokens=4), entity.EntityTransformer(max_tokens=8)
 
+    raw = np.zeros((1, 4, 4, 27), np.float32)
+    raw[0, 1, 2, 17] = raw[0, 3, 0, 18] = 1.0
+    init = lambda key, raw, feats: et.init(key, raw, feats,
+                                           entity.unit_cells(raw, layout.STANDARD_UNIT_CHANNELS))
+    p = fill(jax.eval_shape(init, jax.random.PRNGKey(1), raw,
+                            jax.ShapeDtypeStruct((1, 4, 4, 8), jnp.float32)))
+
     @fast_jit
-    def run(key):
-        raw = jnp.zeros((1, 4, 4, 27)).at[0, 1, 2, 17].set(1.0).at[0, 3, 0, 18].set(1.0)
+    def run(key, p, raw):
         feats = jax.random.normal(key, (1, 4, 4, 8))
         units = entity.unit_cells(raw, layout.STANDARD_UNIT_CHANNELS)
-        p = et.init(jax.random.fold_in(key, 1), raw, feats, units)
         # more slots (more padding) must leave the valid tokens unchanged
-        return p, et.apply(p, raw, feats, units), et8.apply(p, raw, feats, units)
+        return et.apply(p, raw, feats, units), et8.apply(p, raw, feats, units)
 
-    p, toks, toks8 = run(jax.random.PRNGKey(0))
+    toks, toks8 = run(jax.random.PRNGKey(0), p, raw)
     np.testing.assert_array_equal(toks.valid[0], [True, True, False, False])
     np.testing.assert_array_equal(toks.row[0, :2], [1, 3])
     np.testing.assert_array_equal(toks.col[0, :2], [2, 0])

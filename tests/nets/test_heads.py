@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from jaxrts.nets import heads
-from tests.nets.netutil import fast_jit
+from tests.nets.netutil import fast_jit, fill
 
 N_CELLS = 32
 
@@ -159,13 +159,16 @@ def test_mode_is_the_best_valid_entry():
 
 def test_autoregressive_head_conditions_on_earlier_components():
     head = heads.AutoregressiveHead()
+    # NumPy-drawn parameters (the orthogonal initialiser's QR steps would dominate the compile)
+    params = fill(jax.eval_shape(head.init, jax.random.PRNGKey(0),
+                                 jax.ShapeDtypeStruct((N_CELLS, 16), jnp.float32),
+                                 jnp.zeros((N_CELLS, 7), jnp.int32)))
 
     @fast_jit
-    def run(key):
-        k1, k2, k3, k4 = jax.random.split(key, 4)
+    def run(key, params):
+        k1, k2, k4 = jax.random.split(key, 3)
         f = jax.random.normal(k1, (N_CELLS, 16))
         mask = random_mask(k2)
-        params = head.init(k3, f, jnp.zeros((N_CELLS, 7), jnp.int32))
         acts, logits = head.apply(params, k4, f, mask, method=head.sample)
         forced = head.apply(params, f, acts)
         other = acts.at[:, 0].set((acts[:, 0] + 1) % 6)
@@ -173,9 +176,9 @@ def test_autoregressive_head_conditions_on_earlier_components():
         many = jax.vmap(lambda k: head.apply(params, k, f, mask, method=head.sample)[0])(
             jax.random.split(k4, 500))
         greedy, _ = head.apply(params, k4, f, mask, True, method=head.sample)
-        return params, mask, acts, logits, forced, changed, many, greedy
+        return mask, acts, logits, forced, changed, many, greedy
 
-    params, mask, acts, logits, forced, changed, many, greedy = run(jax.random.PRNGKey(5))
+    mask, acts, logits, forced, changed, many, greedy = run(jax.random.PRNGKey(5), params)
     # Eq. 9.1 widths: head k reads the features plus k embeddings of size 8
     for k in range(7):
         assert params["params"][f"head_{k}"]["kernel"].shape == (16 + 8 * k, heads.NVEC[k])

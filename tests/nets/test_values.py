@@ -9,7 +9,7 @@ import numpy as np
 
 from jaxrts.nets import value_heads as vh
 from jaxrts.nets.blocks import adaptive_avg_pool
-from tests.nets.netutil import fast_jit
+from tests.nets.netutil import fast_jit, fill
 
 
 ALPHAS = (0.5, 0.3, 3e-4)
@@ -17,12 +17,12 @@ ALPHAS = (0.5, 0.3, 3e-4)
 
 def test_popart_rescale_leaves_denormalised_values_unchanged():
     critic = vh.Critic("conv")
+    cp = fill(jax.eval_shape(critic.init, jax.random.PRNGKey(0),
+                             jax.ShapeDtypeStruct((4, 8, 8, 48), jnp.float32)))
 
     @fast_jit
-    def run(key):
-        k0, k1 = jax.random.split(key)
-        h = jax.random.normal(k0, (4, 8, 8, 48))
-        cp = critic.init(k1, h)
+    def run(key, cp):
+        h = jax.random.normal(key, (4, 8, 8, 48))
         params = {"params": {"critic_shaped": cp["params"], "critic_cost": cp["params"]}}
         apply = lambda p: critic.apply({"params": p["params"]["critic_shaped"]}, h)[:, 0]
         stats = vh.PopArtStats.create()
@@ -34,9 +34,9 @@ def test_popart_rescale_leaves_denormalised_values_unchanged():
             params, new = vh.popart_update(params, stats, targets, "shaped", alpha)
             steps.append((stats.mu, new.mu, vh.popart_denormalize(new, apply(params))))
             stats = new
-        return cp, params, before, steps
+        return params, before, steps
 
-    cp, params, before, steps = run(jax.random.PRNGKey(1))
+    params, before, steps = run(jax.random.PRNGKey(1), cp)
     for old_mu, new_mu, after in steps:
         assert abs(float(new_mu) - float(old_mu)) > 1e-3
         np.testing.assert_allclose(after, before, rtol=1e-5, atol=1e-5)
@@ -99,14 +99,15 @@ def test_adaptive_pool_matches_pytorch_bins():
 
 def test_spp_critic_has_21_bins_per_channel_on_any_map():
     critic = vh.Critic("conv", use_spp=True)
+    p = fill(jax.eval_shape(critic.init, jax.random.PRNGKey(0),
+                            jax.ShapeDtypeStruct((1, 16, 16, 48), jnp.float32)))
 
     @fast_jit
-    def run(key):
+    def run(key, p):
         zs = [vh.spp(jax.random.normal(key, shape)) for shape in ((2, 9, 8, 48), (2, 32, 32, 48))]
-        p = critic.init(key, jnp.zeros((1, 16, 16, 48)))
-        return zs, p, critic.apply(p, jnp.ones((3, 9, 8, 48)))
+        return zs, critic.apply(p, jnp.ones((3, 9, 8, 48)))
 
-    zs, p, out = run(jax.random.PRNGKey(0))
+    zs, out = run(jax.random.PRNGKey(0), p)
     assert [z.shape for z in zs] == [(2, 48 * 21)] * 2
     assert p["params"]["hidden"]["kernel"].shape == (64 * 21, 64)
     assert out.shape == (3, 1) and np.isfinite(out).all()
