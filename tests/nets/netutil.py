@@ -26,12 +26,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-FAST = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False,
-        "xla_cpu_parallel_codegen_split_count": 1}
+from jaxrts.compile_options import FAST_COMPILE, jit
+
+FAST = FAST_COMPILE
 
 
 def fast_jit(f, **kw):
-    return jax.jit(f, compiler_options=FAST, **kw)
+    return jit(f, fast=True, **kw)
 
 
 def random_params(net, obs_shape, seed=0):
