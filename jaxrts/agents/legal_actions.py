@@ -35,6 +35,7 @@ with no loop, so it can be called inside a bot's jitted, vmapped policy.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
@@ -114,13 +115,32 @@ def legal_actions(params: GameParams, state: GameState) -> LegalActions:
     """`Unit.getUnitActions(gs)` of every slot, judged on the state's current board. Dead slots
     and neutral units (resources) get an all-False row, NONE included: no player owns them, so
     Java never enumerates them. Busy units are enumerated too; a bot reads only its free ones."""
+    return _rows(params, state, state.unit_type, state.owner, state.x, state.y, state.resources,
+                 state.alive)
+
+
+def legal_actions_of(params: GameParams, state: GameState, slots) -> LegalActions:
+    """The rows of `legal_actions` for the slots `slots` only (any shape `S`; fields `S + (K,)`),
+    each exactly that slot's row of the full table. The random bots call it for one free unit
+    at a time, so a call costs `K` cell lookups per unit drawn, not per slot of the table (XLA:CPU
+    runs gathers element by element, and most slots of a table are empty)."""
+    slots = jnp.asarray(slots, jnp.int32)
+    shape = slots.shape
+    flat = slots.reshape(-1)
+    rows = _rows(params, state, state.unit_type[flat], state.owner[flat], state.x[flat],
+                 state.y[flat], state.resources[flat], state.alive[flat])
+    return jax.tree.map(lambda a: a.reshape(shape + (NUM_CANDIDATES,)), rows)
+
+
+def _rows(params: GameParams, state: GameState, unit_type, owner, x, y, resources, alive):
+    """`legal_actions` rows `(M, K)` of the `M` units with these fields on `state`'s board."""
     utt = params.utt
-    ut = state.unit_type.astype(jnp.int32)[:, None]
-    own = state.owner.astype(jnp.int32)[:, None]
-    ux = state.x.astype(jnp.int32)[:, None]
-    uy = state.y.astype(jnp.int32)[:, None]
-    carried = state.resources[:, None]
-    acting = (state.alive & (state.owner >= 0))[:, None]
+    ut = unit_type.astype(jnp.int32)[:, None]
+    own = owner.astype(jnp.int32)[:, None]
+    ux = x.astype(jnp.int32)[:, None]
+    uy = y.astype(jnp.int32)[:, None]
+    carried = resources[:, None]
+    acting = (alive & (owner >= 0))[:, None]
     tx = ux + jnp.asarray(CAND_DX)[None, :]
     ty = uy + jnp.asarray(CAND_DY)[None, :]
     code = rules.code_at(params, state, tx, ty)  # (N, K): BLOCKED, EMPTY or the unit's code

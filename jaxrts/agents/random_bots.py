@@ -26,13 +26,16 @@ asymmetric as in Java): RandomBiasedAI asks `candidate.consistentWith(accumulate
 is already reserved. A player with no free unit gets an empty list (`canExecuteAnyAction`).
 
 These port the *distributions*, drawn with `jax.random`; Java's own draws (a fresh unseeded
-`Random` per RandomAI call, the JVM-wide static `util.Sampler.generator`) are not emulated. The
-per-unit work is vectorised: every unit's candidates are enumerated at once (`legal_actions`),
-one uniform per slot is drawn up front, and a draw is a masked categorical by inverse CDF over the
+`Random` per RandomAI call, the JVM-wide static `util.Sampler.generator`) are not emulated. One
+uniform per slot is drawn up front, and a draw is a masked categorical by inverse CDF over the
 unit's candidate weights (Java's `Sampler.weighted` algorithm), so a call costs `N` random numbers,
-not `N*K`. Only the consistency scan, which must see the earlier units' accepted reservations,
-loops over the free units (trip count: their number, maximised over a `vmap_games` batch), with a
-few scalar reads and writes per unit (RandomAI: one `K`-vector of tests).
+not `N*K`. The free units are visited in unit order by one loop (trip count: their number,
+maximised over a `vmap_games` batch), which enumerates the visited unit's `K` candidates
+(`legal_actions.legal_actions_of`, one row: the enumeration reads the board only, never the
+reservations, so it does not matter when it is made), draws, and checks the draw against the
+earlier units' accepted reservations. Enumerating only the free units, not the whole slot table,
+matters on CPU: a table has `num_slots` rows (256 on a 16x16 map) and a game a few dozen units,
+and XLA:CPU runs the enumeration's cell lookups (gathers) element by element.
 """
 
 from __future__ import annotations
@@ -88,13 +91,16 @@ def _player_cost(cost, player):
     return jnp.where(jnp.arange(2) == player, cost[..., None], 0)
 
 
-def _to_action_list(legal: la.LegalActions, units, choice) -> ActionList:
+def _to_action_list(state: GameState, units, choice) -> ActionList:
     """Entries `(units[i], candidate choice[i])`; unused entries (`units[i] = -1`) are all
-    zeros, as in `ActionList.empty`, whatever `choice` holds there."""
+    zeros, as in `ActionList.empty`, whatever `choice` holds there. An ATTACK's target is the
+    unit's cell plus the candidate's offset (`legal_actions.LegalActions.target_x/y`)."""
     used = units >= 0
     safe = jnp.maximum(units, 0)
     t = jnp.asarray(la.CAND_TYPE)[choice]
     is_attack = t == ATTACK
+    target_x = state.x[safe].astype(jnp.int32) + jnp.asarray(la.CAND_DX)[choice]
+    target_y = state.y[safe].astype(jnp.int32) + jnp.asarray(la.CAND_DY)[choice]
 
     def field(cond, value):
         return jnp.where(used & cond, value, 0).astype(jnp.int32)
@@ -104,8 +110,8 @@ def _to_action_list(legal: la.LegalActions, units, choice) -> ActionList:
         action_type=field(True, t),
         direction=field(~is_attack & (t != NONE), jnp.asarray(la.CAND_DIR)[choice]),
         produce_type=field(t == PRODUCE, jnp.asarray(la.CAND_PTYPE)[choice]),
-        target_x=field(is_attack, legal.target_x[safe, choice]),
-        target_y=field(is_attack, legal.target_y[safe, choice]),
+        target_x=field(is_attack, target_x),
+        target_y=field(is_attack, target_y),
         duration=field(t == NONE, la.NONE_DURATION))
 
 
@@ -133,11 +139,11 @@ def _position_taken(bitmap, position):
 
 def random_biased_ai(key, params: GameParams, state: GameState, bot_state, player):
     """Java `ai.RandomBiasedAI.getAction(player, gs)` as a distribution (module doc). Every
-    unit's draw is independent of the others', so all are made at once (one uniform per slot);
-    the loop only decides, in unit order, which draws the reservations let through."""
-    legal = la.legal_actions(params, state)
+    unit's draw is independent of the others' (one uniform per slot, drawn up front); the loop
+    enumerates and draws for each free unit in unit order and lets through the draws that are
+    consistent with the reservations so far."""
     order, count = _free_units_in_order(state, player)
-    draws = _weighted_draw(legal.valid, jax.random.uniform(key, (params.num_slots,)))
+    u = jax.random.uniform(key, (params.num_slots,))
     bitmap, acc = _pending(params, state)
     resources = state.player_resources
     n = params.num_slots
@@ -146,9 +152,10 @@ def random_biased_ai(key, params: GameParams, state: GameState, bot_state, playe
         bitmap, acc, choice = carry
         active = i < count
         s = order[i]
-        k = draws[s]
-        pos = legal.position[s, k]
-        cost = _player_cost(legal.cost[s, k], player)
+        row = la.legal_actions_of(params, state, s)
+        k = _weighted_draw(row.valid, u[s])
+        pos = row.position[k]
+        cost = _player_cost(row.cost[k], player)
         ok = ~_position_taken(bitmap, pos) & issue_lib.cost_consistent(cost, acc, resources)
         take = active & ok
         bitmap = bitmap.at[jnp.where(take & (pos >= 0), pos, bitmap.shape[0])].set(
@@ -161,14 +168,13 @@ def random_biased_ai(key, params: GameParams, state: GameState, bot_state, playe
     choice = jnp.full((n,), la.NONE_INDEX, jnp.int32)
     _, _, choice = jax.lax.fori_loop(0, batch_max(count), body, (bitmap, acc, choice))
     units = jnp.where(jnp.arange(n) < count, order, -1)
-    return _to_action_list(legal, units, choice), bot_state
+    return _to_action_list(state, units, choice), bot_state
 
 
 def random_ai(key, params: GameParams, state: GameState, bot_state, player):
     """Java `ai.RandomAI.getAction(player, gs)` as a distribution (module doc). One uniform per
     slot is drawn up front; each unit's consistent set, which depends on the earlier units'
     choices, is formed in the loop and the uniform picks one of its members."""
-    legal = la.legal_actions(params, state)
     order, count = _free_units_in_order(state, player)
     u = jax.random.uniform(key, (params.num_slots,))
     bitmap, acc = _pending(params, state)
@@ -179,9 +185,10 @@ def random_ai(key, params: GameParams, state: GameState, bot_state, player):
         bitmap, acc, choice = carry
         active = i < count
         s = order[i]
-        pos = legal.position[s]
-        cost = _player_cost(legal.cost[s], player)  # (K, 2)
-        ok = (legal.valid[s] & ~_position_taken(bitmap, pos)
+        row = la.legal_actions_of(params, state, s)
+        pos = row.position
+        cost = _player_cost(row.cost, player)  # (K, 2)
+        ok = (row.valid & ~_position_taken(bitmap, pos)
               & issue_lib.cost_consistent(acc[None, :], cost, resources))
         k = _uniform_draw(ok, u[s])
         p = pos[k]
@@ -194,21 +201,21 @@ def random_ai(key, params: GameParams, state: GameState, bot_state, player):
     choice = jnp.full((n,), la.NONE_INDEX, jnp.int32)
     _, _, choice = jax.lax.fori_loop(0, batch_max(count), body, (bitmap, acc, choice))
     units = jnp.where(jnp.arange(n) < count, order, -1)
-    return _to_action_list(legal, units, choice), bot_state
+    return _to_action_list(state, units, choice), bot_state
 
 
 def random_biased_single_unit_ai(key, params: GameParams, state: GameState, bot_state, player):
     """Java `ai.RandomBiasedSingleUnitAI.getAction(player, gs)` as a distribution (module doc).
     No loop: only one unit draws, against the in-progress reservations alone."""
-    legal = la.legal_actions(params, state)
     order, count = _free_units_in_order(state, player)
     k_unit, k_action = jax.random.split(key)
     j = jax.random.randint(k_unit, (), 0, jnp.maximum(count, 1))
     s = order[j]
-    k = _weighted_draw(legal.valid[s], jax.random.uniform(k_action, ()))
+    row = la.legal_actions_of(params, state, s)
+    k = _weighted_draw(row.valid, jax.random.uniform(k_action, ()))
     bitmap, acc = _pending(params, state)
-    ok = (~_position_taken(bitmap, legal.position[s, k])
-          & issue_lib.cost_consistent(_player_cost(legal.cost[s, k], player), acc,
+    ok = (~_position_taken(bitmap, row.position[k])
+          & issue_lib.cost_consistent(_player_cost(row.cost[k], player), acc,
                                       state.player_resources))
     n = params.num_slots
     i = jnp.arange(n)
@@ -217,7 +224,7 @@ def random_biased_single_unit_ai(key, params: GameParams, state: GameState, bot_
     units = jnp.where(i == 0, s, rest)
     units = jnp.where(i < count, units, -1)
     choice = jnp.where(i == 0, jnp.where(ok, k, la.NONE_INDEX), la.NONE_INDEX)
-    return _to_action_list(legal, units, choice), bot_state
+    return _to_action_list(state, units, choice), bot_state
 
 
 # The names gym-microrts uses (`microrts_ai.randomAI` is RandomBiasedSingleUnitAI) and the Java

@@ -314,6 +314,39 @@ def test_layout_is_java_order():
         assert ids == sorted(ids)
 
 
+def test_rows_equal_table():
+    """`legal_actions_of` (the random bots enumerate one free unit at a time) gives exactly the
+    full table's rows, for any slots in any order and shape (dead slots and neutral units
+    included), in every hand-picked state and in states along a whole JAX game."""
+    rows_of = jax.jit(la.legal_actions_of)
+    rng = np.random.default_rng(0)
+
+    def check(params, state):
+        table = jax.device_get(_LEGAL(params, state))
+        slots = rng.permutation(params.num_slots)[:12].reshape(3, 4)
+        rows = jax.device_get(rows_of(params, state, jnp.asarray(slots)))
+        for f in ("valid", "target_x", "target_y", "position", "cost"):
+            np.testing.assert_array_equal(getattr(rows, f), getattr(table, f)[slots], err_msg=f)
+        alive = np.nonzero(np.asarray(state.alive))[0]
+        one = jax.device_get(rows_of(params, state, jnp.int32(alive[-1])))
+        np.testing.assert_array_equal(one.valid, table.valid[alive[-1]])
+        return int(table.valid[alive].sum())
+
+    for name in sorted(STATES):
+        assert check(*make_state(name)) > 0
+    params = params8()
+    pol = jax.jit(rb.random_biased_ai)
+    state = game.init(params)
+    key = jax.random.key(2)
+    for t in range(120):
+        key, k0, k1 = jax.random.split(key, 3)
+        a0, _ = pol(k0, params, state, (), 0)
+        a1, _ = pol(k1, params, state, (), 1)
+        state, _ = jax.jit(game.step_and_reset)(params, state, a0, a1)
+        if t % 30 == 29:
+            check(params, state)
+
+
 # ------------------------------------------------------------------------------------------------
 # 2. Per-unit action frequencies match Java's (chi-square, alpha = 0.001 per family).
 
@@ -578,8 +611,12 @@ def jax_wins(map_path, bots, games_per_side, batch_bots, cap=None, seed=0):
     """RandomBiasedAI's `{bot: (wins, draws)}` in `2 * games_per_side` JAX games against each
     of `bots`, half on each seat, to game over or `cap` cycles (default the map's Table 6.1
     cap). `batch_bots`: all bots' games in one batch (one call; it runs to its longest game),
-    else one call per bot (its games stop as soon as they end)."""
+    else one call per bot (its games stop as soon as they end). A call's key depends on its
+    first bot's place in the registry, not on the other bots asked for, so a bot's games are
+    the same whether it is asked for alone or first of several."""
     from jaxrts.agents import registry
+
+    rank = {b: i for i, b in enumerate(registry.DETERMINISTIC)}
 
     params = load_map(map_path)
     cap = int(params.max_cycles) if cap is None else cap
@@ -590,7 +627,7 @@ def jax_wins(map_path, bots, games_per_side, batch_bots, cap=None, seed=0):
         spec = jax.tree.map(lambda *a: jnp.repeat(jnp.stack(a), per_bot, axis=0),
                             *[registry.get_bot(b).spec for b in group])
         seat = jnp.tile(jnp.repeat(jnp.arange(2, dtype=jnp.int32), games_per_side), len(group))
-        key = jax.random.fold_in(jax.random.key(seed), bots.index(group[0]))
+        key = jax.random.fold_in(jax.random.key(seed), rank[group[0]])
         run = _jax_games(per_bot * len(group), cap)
         winner = np.asarray(run(params, spec, seat, key)).reshape(len(group), per_bot)
         seats = np.asarray(seat).reshape(len(group), per_bot)
@@ -692,11 +729,19 @@ def test_win_rates_match_java_ci(java):
     check_win_rates(MAP8, CI_OPPONENTS, games_per_side=5, batch_bots=True, cap=1500)
 
 
-@pytest.mark.slow
-@pytest.mark.java
-@pytest.mark.parametrize("map_path", [MAP8, MAP16], ids=["basesWorkers8x8A", "basesWorkers16x16A"])
-def test_win_rates_match_java(java, map_path):
-    """The issue's check: 100 games per deterministic bot (50 per side) on each map."""
+def _deterministic_bots():
     from jaxrts.agents import registry
 
-    check_win_rates(map_path, list(registry.DETERMINISTIC), games_per_side=50, batch_bots=False)
+    return list(registry.DETERMINISTIC)
+
+
+@pytest.mark.slow
+@pytest.mark.java
+@pytest.mark.parametrize("bot", _deterministic_bots())
+@pytest.mark.parametrize("map_path", [MAP8, MAP16], ids=["basesWorkers8x8A", "basesWorkers16x16A"])
+def test_win_rates_match_java(java, map_path, bot):
+    """The issue's check: 100 games per deterministic bot (50 per side) on each map, to the
+    map's Table 6.1 cap, one test per (map, bot) so a failure names its pair. The JAX games of
+    one bot are one batch that stops when its last game ends (one compile per map serves every
+    bot: bots and seats are traced)."""
+    check_win_rates(map_path, [bot], games_per_side=50, batch_bots=False)
