@@ -80,6 +80,9 @@ class TournamentConfig:
     # "map": all of a map's games in one vmapped batch; "matchup": one batch per matchup and
     # seat order (fewer wasted steps per game, more batches).
     batch: str = "map"
+    # Games of a batch played at once (0: all of them); the others wait in the batch's queue and
+    # take a lane when a game ends (the results do not depend on it).
+    lanes: int = 8
     # Play one game per seat order of a pair of deterministic agents and record it for each of
     # the matchup's games with those seats (they are the same game).
     dedupe_deterministic: bool = True
@@ -238,7 +241,7 @@ def config_from_dict(raw: dict, base_dir: str | Path = ".", *,
         _fail("sampling", f"{s!r} is not one of {', '.join(SAMPLING)}")
     kw["sampling"] = s
     for field, default in (("seed", 0), ("utt_version", 1), ("chunk_steps", 500), ("m", 50),
-                           ("java_check_every", 100)):
+                           ("java_check_every", 100), ("lanes", 8)):
         v = raw.get(field, default)
         if isinstance(v, bool) or not isinstance(v, int):
             _fail(field, f"an integer is needed, got {v!r}")
@@ -247,6 +250,8 @@ def config_from_dict(raw: dict, base_dir: str | Path = ".", *,
         _fail("utt_version", f"1 or 2, got {kw['utt_version']}")
     if kw["chunk_steps"] <= 0:
         _fail("chunk_steps", f"a positive number of steps is needed, got {kw['chunk_steps']}")
+    if kw["lanes"] < 0:
+        _fail("lanes", f">= 0 is needed (0: every game of a batch at once), got {kw['lanes']}")
     if kw["m"] < 2:
         _fail("m", f"the population size must be >= 2, got {kw['m']}")
     if kw["java_check_every"] < 0:

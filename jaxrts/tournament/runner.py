@@ -10,8 +10,12 @@ Batches. The game loop is compiled once per map and per pair of action kinds ("l
 seats run the same branch (with `batch: "map"`, every such game of the map, all matchups
 together; with `batch: "matchup"`, one matchup's games of one seat order), so the branch is an
 unbatched runtime argument and the switch really runs one policy per seat; agents sharing a
-program (the scripted bots) are told apart per game by their data. A new matchup costs no
-compile. The loop runs in chunks of `chunk_steps` cycles (a `lax.while_loop` that also stops once
+program (the scripted bots) are told apart per game by their data, or per batch where the data
+is large (a network's weights: `PER_GAME_DATA_LIMIT`). The batches of a program are padded to
+one length, so a new matchup costs no compile. A batch is a queue played on `lanes` lanes: when
+a game ends, its lane takes the next game of the queue (fresh state and memories, the game's
+own key), so a batch costs about the sum of its games' lengths, not its size times its longest
+game. The loop runs in chunks of `chunk_steps` cycles (a `lax.while_loop` that also stops once
 every game of the batch has ended); between chunks the host appends the newly finished games to
 the CSV and advances the progress bar. With `dedupe_deterministic` (default), a pair of
 deterministic agents (policies that ignore their key) plays one game per seat order, recorded
@@ -19,16 +23,15 @@ for each of its games with those seats: they would be the same game.
 
 Reproducibility. A game's random key is derived from the config seed and the game's identity (map
 name, the two agents' names in seat order, game index), never from its batch or position, so a
-game gives the same result whichever batch it is played in: an interrupted tournament resumes by
-playing only the games missing from the CSV. A Java agent's matchups run in the Java engine
-(`java_mode`), one game at a time, appended the same way.
+game gives the same result whichever batch, lane or cycle it is played on: an interrupted
+tournament resumes by playing only the games missing from the CSV. A Java agent's matchups run
+in the Java engine (`java_mode`), one game at a time, appended the same way.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
-import functools
 import itertools
 import json
 import os
@@ -191,10 +194,24 @@ class Progress:
 # ------------------------------------------------------------------------------------------------
 # The JAX game loop
 
-class _Program:
-    """The compiled game loop of one map for one pair of action kinds (see the module doc)."""
+# A shared program's data (per agent) up to this many elements is gathered per game, so games of
+# several of its agents share a batch (the scripted bots' `BotSpec`); larger data (a network's
+# weights) is indexed once per batch, and the batches are split by agent instead: a per-game
+# gather would copy the weights for every game and make every layer a batched-weights product.
+PER_GAME_DATA_LIMIT = 1024
 
-    def __init__(self, params, agents0, agents1, chunk_steps: int, trace: bool):
+
+class _Program:
+    """The compiled game loop of one map for one pair of action kinds (see the module doc).
+
+    A batch is a queue of games played on `lanes` lanes: a lane whose game ended takes the next
+    game of the queue at the following cycle (fresh state, bot memories and the game's own key),
+    so the loop runs about `sum(lengths) / lanes` cycles instead of `len(batch) * max(length)`
+    game-steps, and a game is the same game whichever lane or cycle it starts on. With traces,
+    every game has its own lane from cycle 0 (the snapshots are per lane)."""
+
+    def __init__(self, params, agents0, agents1, chunk_steps: int, trace: bool,
+                 lanes: int | None = None):
         import jax
 
         self.params = params
@@ -203,9 +220,9 @@ class _Program:
         self.groups1, self.where1 = _groups(self.agents1)
         self.chunk_steps = int(chunk_steps)
         self.trace = bool(trace)
-        self._pad0 = _action_capacity(params, self.agents0, 0)
-        self._pad1 = _action_capacity(params, self.agents1, 1)
-        self._init = jax.jit(self._init_impl)
+        self.lanes = None if not lanes else int(lanes)
+        self._pad0 = _action_capacity(params, self.groups0, 0)
+        self._pad1 = _action_capacity(params, self.groups1, 1)
         self._chunk = jax.jit(self._chunk_impl)
 
     def seat_index(self, seat: int, name: str) -> np.ndarray:
@@ -214,128 +231,205 @@ class _Program:
         k = [a.name for a in agents].index(name)
         return np.asarray(where[k], np.int32)
 
+    def batch_key(self, seat: int, name: str) -> tuple:
+        """What the games of one batch share on `seat`: the group, and the member too where the
+        group's data is indexed per batch (`_Group.member_axis == "batch"`)."""
+        b, m = (int(v) for v in self.seat_index(seat, name))
+        groups = self.groups0 if seat == 0 else self.groups1
+        return (b, m if groups[b].member_axis == "batch" else None)
+
+    def lane_count(self, queue: int) -> int:
+        return queue if (self.trace or self.lanes is None) else min(self.lanes, queue)
+
     # -- per game ----------------------------------------------------------------------------
-    def _policy(self, groups, pad, player, idx, key, state, states):
+    def _policy(self, groups, pad, player, branch, bmember, member, key, state, states):
+        """Seat `player`'s action: `branch` (unbatched) picks the group, the member of a shared
+        program is `member` (per game) or `bmember` (per batch) by the group's `member_axis`."""
         import jax
 
-        def branch(b):
+        def run(b):
             grp = groups[b]
 
             def f(key, state, states):
                 if grp.program is None:
                     action, new = grp.policy(key, self.params, state, states[b], player)
                 else:
-                    data = jax.tree.map(lambda x: x[idx[1]], grp.data)
+                    m = {None: 0, "batch": bmember, "game": member}[grp.member_axis]
+                    data = jax.tree.map(lambda x: x[m], grp.data)
                     action, new = grp.program(*data, key, self.params, state, states[b], player)
                 return _pad_action(action, pad), states[:b] + (new,) + states[b + 1:]
             return f
 
         if len(groups) == 1:
-            return branch(0)(key, state, states)
-        return jax.lax.switch(idx[0], [branch(b) for b in range(len(groups))], key, state,
-                              states)
+            return run(0)(key, state, states)
+        return jax.lax.switch(branch, [run(b) for b in range(len(groups))], key, state, states)
 
-    def _init_impl(self, key_data):
+    def _fresh(self):
+        """A new game's lane: the map's initial state and every group's initial memory."""
+        from jaxrts.env import game
+
+        return {"state": game.init(self.params),
+                "s0": tuple(g.init_state(self.params, 0) for g in self.groups0),
+                "s1": tuple(g.init_state(self.params, 1) for g in self.groups1)}
+
+    def _step_lane(self, b0, bm0, b1, bm1, m0, m1, lane):
         import jax
         import jax.numpy as jnp
 
         from jaxrts.env import game
 
-        def one(kd):
-            state = game.init(self.params)
-            s0 = tuple(g.init_state(self.params, 0) for g in self.groups0)
-            s1 = tuple(g.init_state(self.params, 1) for g in self.groups1)
-            return {"state": state, "s0": s0, "s1": s1, "key": jax.random.wrap_key_data(kd),
-                    "done": jnp.zeros((), bool), "winner": jnp.full((), -1, jnp.int32),
-                    "cycles": jnp.zeros((), jnp.int32), "terminated": jnp.zeros((), bool)}
-
-        return jax.vmap(one)(key_data)
-
-    def _step_game(self, idx0, idx1, g):
-        import jax
-        import jax.numpy as jnp
-
-        from jaxrts.env import game
-
-        key, k0, k1 = jax.random.split(g["key"], 3)
-        a0, s0 = self._policy(self.groups0, self._pad0, 0, idx0, k0, g["state"], g["s0"])
-        a1, s1 = self._policy(self.groups1, self._pad1, 1, idx1, k1, g["state"], g["s1"])
-        state, info = game.step(self.params, g["state"], a0, a1)
+        key, k0, k1 = jax.random.split(jax.random.wrap_key_data(lane["key"]), 3)
+        a0, s0 = self._policy(self.groups0, self._pad0, 0, b0, bm0, m0, k0, lane["state"],
+                              lane["s0"])
+        a1, s1 = self._policy(self.groups1, self._pad1, 1, b1, bm1, m1, k1, lane["state"],
+                              lane["s1"])
+        state, info = game.step(self.params, lane["state"], a0, a1)
         end = info.terminated | info.truncated
-        newly = ~g["done"] & end
-        return {"state": state, "s0": s0, "s1": s1, "key": key, "done": g["done"] | end,
-                "winner": jnp.where(newly, info.winner.astype(jnp.int32), g["winner"]),
-                "cycles": jnp.where(newly, state.time, g["cycles"]),
-                "terminated": jnp.where(newly, info.terminated, g["terminated"])}
+        newly = ~lane["done"] & end
+        return ({**lane, "state": state, "s0": s0, "s1": s1, "key": jax.random.key_data(key),
+                 "done": lane["done"] | end},
+                newly, info.winner.astype(jnp.int32), state.time, info.terminated)
 
-    def _chunk_impl(self, carry, idx0, idx1):
+    def _carry(self, lanes: int, queue: int, key_width: int):
+        """The loop's starting carry (host zeros): every lane idle, no game finished."""
+        import jax
+
+        lane = jax.eval_shape(self._fresh)
+        lane = jax.tree.map(lambda s: np.zeros((lanes,) + s.shape, s.dtype), lane)
+        lane.update(key=np.zeros((lanes, key_width), np.uint32),
+                    game=np.full(lanes, -1, np.int32),
+                    done=np.ones(lanes, bool))
+        res = {"winner": np.full(queue, -1, np.int32), "cycles": np.zeros(queue, np.int32),
+               "terminated": np.zeros(queue, bool), "finished": np.zeros(queue, bool)}
+        return {"lanes": lane, "res": res, "next": np.zeros((), np.int32)}
+
+    def _refill(self, c, q):
+        """Idle lanes take the next games of the queue (in queue order)."""
+        import jax
+        import jax.numpy as jnp
+
+        lanes, nxt = c["lanes"], c["next"]
+        idle = lanes["done"]
+
+        def load(c):
+            take = nxt + jnp.cumsum(idle) - 1
+            get = idle & (take < q["n"])
+            g = jnp.where(get, take, 0)
+            fresh = self._fresh()
+
+            def put(new, old):  # fresh leaf (unbatched) into the idle lanes
+                m = idle.reshape(idle.shape + (1,) * (old.ndim - 1))
+                return jnp.where(m, new[None], old)
+
+            new = {k: jax.tree.map(put, fresh[k], lanes[k]) for k in fresh}
+            new.update(key=jnp.where(get[:, None], q["key_data"][g], lanes["key"]),
+                       game=jnp.where(get, g, jnp.where(idle, -1, lanes["game"])),
+                       done=idle & ~get)
+            return {**c, "lanes": new, "next": nxt + jnp.sum(get).astype(jnp.int32)}
+
+        return jax.lax.cond(jnp.any(idle) & (nxt < q["n"]), load, lambda c: c, c)
+
+    def _chunk_impl(self, carry, q, b0, bm0, b1, bm1):
+        """Up to `chunk_steps` cycles of a batch. `q`: the queue (`key_data`, the members
+        `m0`, `m1` per game, `n` the number of real games, the rest padding); `b*` the seats'
+        groups, `bm*` their per-batch members (unbatched, so `lax.switch` really runs one
+        policy)."""
         import jax
         import jax.numpy as jnp
 
         from jaxrts.env.batching import vmap_games
 
-        # idx = (branch, member): the branch is one scalar for the whole batch (unbatched, so
-        # `lax.switch` really runs one policy), the member (which agent of a shared program) is
-        # per game.
-        step = vmap_games(lambda i0, i1, g: self._step_game(i0, i1, g),
-                          in_axes=((None, 0), (None, 0), 0))
-        step = functools.partial(step, idx0, idx1)
+        step = vmap_games(
+            lambda m0, m1, lane: self._step_lane(b0, bm0, b1, bm1, m0, m1, lane))
+        queued = jnp.arange(q["key_data"].shape[0]) < q["n"]
+
+        def advance(c):
+            c = self._refill(c, q)
+            lanes = c["lanes"]
+            g = jnp.maximum(lanes["game"], 0)
+            lanes, newly, winner, cycles, term = step(q["m0"][g], q["m1"][g], lanes)
+            newly = newly & (lanes["game"] >= 0)
+            at = jnp.where(newly, lanes["game"], q["key_data"].shape[0])  # else dropped
+            res = c["res"]
+            res = {"winner": res["winner"].at[at].set(winner, mode="drop"),
+                   "cycles": res["cycles"].at[at].set(cycles, mode="drop"),
+                   "terminated": res["terminated"].at[at].set(term, mode="drop"),
+                   "finished": res["finished"].at[at].set(True, mode="drop")}
+            return {**c, "lanes": lanes, "res": res}
+
         if self.trace:
             def body(c, _):
-                c = step(c)
-                s = c["state"]
+                c = advance(c)
+                s = c["lanes"]["state"]
                 snap = {k: getattr(s, k) for k in ("alive", "unit_type", "owner", "x", "y", "hp",
                                                    "resources", "player_resources", "time")}
                 return c, snap
             return jax.lax.scan(body, carry, None, length=self.chunk_steps)
 
         def cond(c):
-            return (c[1] < self.chunk_steps) & ~jnp.all(c[0]["done"])
+            return (c[1] < self.chunk_steps) & ~jnp.all(c[0]["res"]["finished"] | ~queued)
 
-        def body(c):
-            return step(c[0]), c[1] + 1
-
-        carry, _ = jax.lax.while_loop(cond, body, (carry, jnp.zeros((), jnp.int32)))
+        carry, _ = jax.lax.while_loop(lambda c: cond(c), lambda c: (advance(c[0]), c[1] + 1),
+                                      (carry, jnp.zeros((), jnp.int32)))
         return carry, None
 
     # -- host --------------------------------------------------------------------------------
-    def play(self, key_data: np.ndarray, idx0, idx1, on_finished):
+    def play(self, key_data: np.ndarray, idx0, idx1, on_finished, queue: int | None = None):
         """Play a batch of games to the end; `on_finished(indices, winner, cycles, terminated,
         traces)` is called after each chunk with the games that ended in it. `idx0`/`idx1`:
-        `(branch, members)` of each seat, the branch one int, `members` one per game."""
+        `(branch, members)` of each seat, the branch one int, `members` one per game. `queue`:
+        the batch is padded to this many games (batches of one size share one compile)."""
         import jax
-        import jax.numpy as jnp
 
-        carry = self._init(jnp.asarray(key_data))
-        reported = np.zeros(len(key_data), bool)
+        n = len(key_data)
+        size = max(n, int(queue or 0))
+        lanes = self.lane_count(size)
+
+        def pad(x, dtype):
+            out = np.zeros((size,) + np.shape(x)[1:], dtype)
+            out[:n] = x
+            return out
+
+        m0, m1 = np.asarray(idx0[1], np.int32), np.asarray(idx1[1], np.int32)
+        scalar = {}
+        for name, (groups, b, m) in {"0": (self.groups0, idx0[0], m0),
+                                     "1": (self.groups1, idx1[0], m1)}.items():
+            if groups[int(b)].member_axis == "batch" and np.any(m != m[0]):
+                raise ValueError(f"seat {name}: the games of a batch must share group "
+                                 f"{int(b)}'s member (its data is indexed per batch)")
+            scalar[name] = (np.int32(b), np.int32(m[0]))
+        q = {"key_data": pad(key_data, np.uint32), "m0": pad(m0, np.int32),
+             "m1": pad(m1, np.int32), "n": np.int32(n)}
+        carry = self._carry(lanes, size, q["key_data"].shape[1])
+        reported = np.zeros(n, bool)
         snaps = []
-        i0 = (jnp.asarray(idx0[0], jnp.int32), jnp.asarray(idx0[1], jnp.int32))
-        i1 = (jnp.asarray(idx1[0], jnp.int32), jnp.asarray(idx1[1], jnp.int32))
         while not reported.all():
-            carry, snap = self._chunk(carry, i0, i1)
+            carry, snap = self._chunk(carry, q, *scalar["0"], *scalar["1"])
             if snap is not None:
                 snaps.append(jax.device_get(snap))
-            done = np.asarray(carry["done"])
-            new = np.nonzero(done & ~reported)[0]
+            res = jax.device_get(carry["res"])
+            new = np.nonzero(res["finished"][:n] & ~reported)[0]
             if new.size:
                 traces = None
                 if self.trace:
                     traces = {k: np.concatenate([s[k] for s in snaps]) for k in snaps[0]}
-                on_finished(new, np.asarray(carry["winner"])[new],
-                            np.asarray(carry["cycles"])[new],
-                            np.asarray(carry["terminated"])[new], traces)
+                on_finished(new, res["winner"][new], res["cycles"][new], res["terminated"][new],
+                            traces)
                 reported[new] = True
 
 
 @dataclasses.dataclass
 class _Group:
-    """One `lax.switch` branch: a policy of its own, or a shared program with stacked data."""
+    """One `lax.switch` branch: a policy of its own, or a shared program with stacked data.
+    `member_axis`: how a game finds its member's data: None (one member), "game" (gathered per
+    game; small data) or "batch" (one member per batch; data over `PER_GAME_DATA_LIMIT`)."""
 
     policy: object
     program: object
     init_state: object
     data: object = None
     members: list = dataclasses.field(default_factory=list)
+    member_axis: str | None = None
 
 
 def _groups(agents):
@@ -363,22 +457,37 @@ def _groups(agents):
     for g, d in zip(groups, datas):
         if g.program is not None:
             g.data = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *d)
+            size = sum(int(np.size(x)) for x in jax.tree.leaves(d[0]))
+            g.member_axis = (None if len(d) == 1 else
+                             "game" if size <= PER_GAME_DATA_LIMIT else "batch")
     return groups, where
 
 
-def _action_capacity(params, agents, player):
-    """The largest action-list length the agents of a seat emit (rows: None)."""
+def _group_call(grp, params, key, state, bot_state, player):
+    """A group's policy with its first member's data (for tracing)."""
+    if grp.program is None:
+        return grp.policy(key, params, state, bot_state, player)
+    import jax
+
+    data = jax.tree.map(lambda x: x[0], grp.data)
+    return grp.program(*data, key, params, state, bot_state, player)
+
+
+def _action_capacity(params, groups, player):
+    """The largest action-list length the groups of a seat emit (rows: None); one trace per
+    group (its members share the program and the data shapes)."""
     import jax
 
     from jaxrts.env import game
     from jaxrts.env.state import ActionList
 
     caps = []
-    for a in agents:
-        state = jax.eval_shape(game.init, params)
-        bs = jax.eval_shape(lambda: a.init_state(params, player))
-        key = jax.eval_shape(lambda: jax.random.key(0))
-        out, _ = jax.eval_shape(lambda k, s, b: a.policy(k, params, s, b, player), key, state, bs)
+    state = jax.eval_shape(game.init, params)
+    key = jax.eval_shape(lambda: jax.random.key(0))
+    for g in groups:
+        bs = jax.eval_shape(lambda: g.init_state(params, player))
+        out, _ = jax.eval_shape(lambda k, s, b: _group_call(g, params, k, s, b, player), key,
+                                state, bs)
         if isinstance(out, ActionList):
             caps.append(out.unit.shape[0])
     return max(caps) if caps else None
@@ -541,20 +650,26 @@ class Tournament:
             games = kept
         programs = {}
         # "matchup": one batch per matchup and seat order; "map": one batch per pair of policy
-        # branches (kinds and programs) holding every such game of the map. Either way a
-        # batch's seats each run one branch (a real `lax.switch`), and agents sharing a program
-        # are told apart per game by their data.
+        # branches (kinds and programs; and agents, where a shared program's data is indexed
+        # per batch) holding every such game of the map. Either way a batch's seats each run
+        # one branch (a real `lax.switch`), and agents sharing a program are told apart per
+        # game by their data. The batches of a program are padded to one queue length, so
+        # they share its compile.
         batches: dict[tuple, list] = {}
         for g in games:
             k0, k1 = self.jax_agents[g[4]].kind, self.jax_agents[g[5]].kind
             if (k0, k1) not in programs:
                 programs[(k0, k1)] = _Program(
                     params, [self.jax_agents[n] for n in kinds[k0]],
-                    [self.jax_agents[n] for n in kinds[k1]], cfg.chunk_steps, cfg.save_traces)
+                    [self.jax_agents[n] for n in kinds[k1]], cfg.chunk_steps, cfg.save_traces,
+                    lanes=cfg.lanes)
             prog = programs[(k0, k1)]
-            b0, b1 = prog.seat_index(0, g[4])[0], prog.seat_index(1, g[5])[0]
-            key = (k0, k1, b0, b1) if cfg.batch == "map" else (k0, k1, g[1], g[2], g[4], g[5])
+            key = ((k0, k1) + prog.batch_key(0, g[4]) + prog.batch_key(1, g[5])
+                   if cfg.batch == "map" else (k0, k1, g[1], g[2], g[4], g[5]))
             batches.setdefault(key, []).append(g)
+        queue = {}
+        for key, batch in batches.items():
+            queue[key[:2]] = max(queue.get(key[:2], 0), len(batch))
         trace_dir = self.out / "traces" / stem
         for key, batch in batches.items():
             prog = programs[key[:2]]
@@ -580,7 +695,7 @@ class Tournament:
                     bar.update(len(recs), f"{stem} ({len(batch)} games in the batch)")
 
 
-            prog.play(key_data, idx0, idx1, finished)
+            prog.play(key_data, idx0, idx1, finished, queue=queue[key[:2]])
 
 
 def run_tournament(config: TournamentConfig, output_dir=None, progress: bool = True,

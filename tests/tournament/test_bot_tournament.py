@@ -16,8 +16,7 @@ from jaxrts.tournament.config import config_from_dict
 from jaxrts.tournament.runner import run_tournament
 from tests.tournament.java_reference import java_game
 
-# Slow for now: 8.5 CPU-minutes under load, over CI's 5-minute share (issue 7); CI total was ~60 min.
-pytestmark = [pytest.mark.java, pytest.mark.slow]
+pytestmark = pytest.mark.java
 
 BOTS = ["PassiveAI", "WorkerRush", "LightRush", "HeavyRush", "RangedRush", "RandomBiasedAI"]
 MAPS = ["maps/8x8/basesWorkers8x8A.xml", "maps/16x16/basesWorkers16x16A.xml"]

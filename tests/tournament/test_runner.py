@@ -210,3 +210,69 @@ def test_deterministic_pairs_play_one_game_per_seat_order(tmp_path):
     for r in recs:
         by_seat.setdefault(r.agent_p0, set()).add((r.winner, r.cycles, r.terminated))
     assert all(len(v) == 1 for v in by_seat.values())
+
+
+def test_a_lane_that_takes_the_next_game_plays_the_same_game():
+    """A batch is a queue played on `lanes` lanes, a lane taking the next game when its game
+    ends. On one lane, every game but the first starts on a lane another game left, at another
+    cycle (fresh state, memories and key needed): the same games in two queue orders give the
+    same results (WorkerRush against RandomBiasedAI: games of different lengths, ended and cut
+    at the limit). One compile: both orders are one program."""
+    from jaxrts.env.maps import load_map
+    from jaxrts.tournament.agents import build_jax_agent
+    from jaxrts.tournament.config import AgentSpec
+    from jaxrts.tournament.runner import _Program
+
+    agents = [_agents()["biased"], build_jax_agent(AgentSpec("WorkerRush", "jax", "WorkerRush"))]
+    prog = _Program(load_map(MAP8, max_cycles=330), agents, agents, 100, False, lanes=1)
+    games = [0, 2, 4, 6]
+    results = []
+    for order in (games, games[::-1]):
+        got = {}
+
+        def finished(idx, winner, cycles, terminated, traces, order=order, got=got):
+            for j, i in enumerate(idx):
+                got[order[i]] = (int(winner[j]), int(cycles[j]), bool(terminated[j]))
+
+        kd = np.stack([game_key_data(3, "basesWorkers8x8A", "biased", "WorkerRush", g)
+                       for g in order])
+        prog.play(kd, (0, np.zeros(4)), (1, np.zeros(4)), finished)
+        results.append(got)
+    assert sorted(results[0]) == games and results[0] == results[1]
+    assert len({v[1] for v in results[0].values()}) > 2
+    assert {v[2] for v in results[0].values()} == {True, False}
+
+
+def test_member_data_axis():
+    """A shared program's small data (the bots' `BotSpec`) is gathered per game, so one batch
+    holds games of several of its agents; large data (a network's weights) is indexed once per
+    batch, and batches are split by agent."""
+    import jax.numpy as jnp
+
+    from jaxrts.env.maps import load_map
+    from jaxrts.tournament.runner import PER_GAME_DATA_LIMIT, _groups, _Program
+
+    def program(w, key, params, state, bot_state, player):
+        from jaxrts.agents import random_bots as rb
+
+        return rb.random_ai(key, params, state, bot_state, player)
+
+    none = lambda p, pl: ()  # noqa: E731
+    small = [JaxAgent(f"s{i}", "list", None, none, program=program,
+                      data=(jnp.full(4, i),)) for i in range(2)]
+    big = [JaxAgent(f"b{i}", "list", None, none, program=program,
+                    data=(jnp.full(PER_GAME_DATA_LIMIT + 1, i),)) for i in range(2)]
+    groups, where = _groups(small + big[:1])  # other data shapes: another group
+    assert [g.member_axis for g in groups] == ["game", None]
+    assert where == [(0, 0), (0, 1), (1, 0)]
+    groups, where = _groups(big)
+    assert [g.member_axis for g in groups] == ["batch"] and where == [(0, 0), (0, 1)]
+    groups, _ = _groups(big[:1])
+    assert [g.member_axis for g in groups] == [None]
+
+    agents = small[:1] + big
+    prog = _Program(load_map(MAP8, max_cycles=CYCLES), agents, agents, 10, False, lanes=2)
+    assert prog.batch_key(0, "b1") == (1, 1) and prog.batch_key(1, "s0") == (0, None)
+    with pytest.raises(ValueError, match="must share group 1's member"):
+        prog.play(np.zeros((2, 2), np.uint32), (1, np.array([0, 1])), (0, np.array([0, 0])),
+                  lambda *a: None)
