@@ -75,18 +75,23 @@ def java():
     return J
 
 
-# The costliest test files first (seconds in a `-n 2` run on 2 cores, 2026-12-15): with
-# `--dist loadfile` pytest-xdist hands whole files to its processes in collection order, so
-# starting with the long ones keeps both processes busy to the end instead of leaving one long
-# file running alone. Files not listed keep their order after these.
+# The costliest test files first (seconds of wall in `-n 2` runs on 2 cores, 2026-12-15; the
+# train/ figures from a run at load ~5, about twice a quiet CI's): with `--dist loadfile`
+# pytest-xdist hands whole files to its processes in collection order, so starting with the
+# long ones keeps both processes busy to the end instead of leaving one long file running
+# alone. Files not listed keep their order after these.
 _COSTLIEST_FIRST = (
-    "tests/agents/test_bot_parity.py",  # 700 s
-    "tests/train/test_trainer.py",  # 390 s
-    "tests/train/test_policy.py",  # 300 s
-    "tests/train/test_ppo.py",  # 240 s
-    "tests/env/test_gym_bridge.py",  # 240 s
-    "tests/env/test_masks.py",  # 220 s
-    "tests/nets/test_shapes.py",  # 200 s
+    "tests/train/test_policy.py",  # 840 s at load ~5
+    "tests/train/test_ppo.py",  # 620 s at load ~5
+    "tests/agents/test_bot_parity.py",  # 560 s
+    "tests/train/test_learning.py",  # 370 s at load ~5
+    "tests/env/test_wrappers.py",  # 470 s
+    "tests/env/test_gym_bridge.py",  # 250 s
+    "tests/env/test_masks.py",  # 250 s
+    "tests/tournament/test_java_mode.py",  # 190 CPU s
+    "tests/train/test_trainer.py",  # 200 s at load ~5
+    "tests/tournament/test_bot_tournament.py",  # 175 s at load ~6
+    "tests/nets/test_shapes.py",  # 110 CPU s
     "tests/env/test_game.py",  # 180 s
     "tests/env/test_differential.py",  # 175 s
 )
