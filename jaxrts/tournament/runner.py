@@ -369,7 +369,7 @@ class _Program:
         def cond(c):
             return (c[1] < self.chunk_steps) & ~jnp.all(c[0]["res"]["finished"] | ~queued)
 
-        carry, _ = jax.lax.while_loop(lambda c: cond(c), lambda c: (advance(c[0]), c[1] + 1),
+        carry, _ = jax.lax.while_loop(cond, lambda c: (advance(c[0]), c[1] + 1),
                                       (carry, jnp.zeros((), jnp.int32)))
         return carry, None
 
