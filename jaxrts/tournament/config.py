@@ -91,6 +91,10 @@ class TournamentConfig:
     alpha_sweep: tuple[float, ...] = metrics.DEFAULT_ALPHA_SWEEP
     # Java mode only: compare the JAX mirror with the Java game every this many cycles (0: never).
     java_check_every: int = 100
+    # Compile the game loops with `jaxrts.compile_options.FAST_COMPILE` (a fraction of the compile
+    # time, slower cycles): for short tournaments such as smoke runs and tests. The results are
+    # as deterministic; a network agent's float sums may round differently from the default's.
+    xla_fast_compile: bool = False
 
     @property
     def agent_names(self) -> list[str]:
@@ -269,7 +273,8 @@ def config_from_dict(raw: dict, base_dir: str | Path = ".", *,
     if b not in ("map", "matchup"):
         _fail("batch", f"{b!r} is not one of map, matchup")
     kw["batch"] = b
-    for field, default in (("save_traces", False), ("dedupe_deterministic", True)):
+    for field, default in (("save_traces", False), ("dedupe_deterministic", True),
+                           ("xla_fast_compile", False)):
         v = raw.get(field, default)
         if not isinstance(v, bool):
             _fail(field, f"true or false, got {v!r}")

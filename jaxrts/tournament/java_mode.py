@@ -40,23 +40,24 @@ class MirrorDiverged(AssertionError):
     """The JAX mirror of a Java game differs from the Java game (an engine bug)."""
 
 
-def _jit_policy(agent: JaxAgent, player: int):
-    import jax
+def _jit_policy(agent: JaxAgent, player: int, fast: bool):
+    from jaxrts.compile_options import jit
 
-    key = (id(agent.policy), player)
+    # The agent itself is part of the key (not its id, which a collected agent's successor
+    # may reuse), so a cached program always belongs to a live agent's policy.
+    key = (agent.policy, player, fast)
     if key not in _jitted:
-        _jitted[key] = jax.jit(lambda k, p, s, b: agent.policy(k, p, s, b, player))
+        _jitted[key] = jit(lambda k, p, s, b: agent.policy(k, p, s, b, player), fast=fast)
     return _jitted[key]
 
 
-def _jit_step():
-    import jax
-
+def _jit_step(fast: bool):
+    from jaxrts.compile_options import jit
     from jaxrts.env import game
 
-    if "step" not in _jitted:
-        _jitted["step"] = jax.jit(game.step)
-    return _jitted["step"]
+    if ("step", fast) not in _jitted:
+        _jitted[("step", fast)] = jit(game.step, fast=fast)
+    return _jitted[("step", fast)]
 
 
 def java_player_action(jg, state, action):
@@ -125,7 +126,7 @@ def play_game(config: TournamentConfig, map_path: str, p0, p1, agent_a: str, age
     jg = oracle.JavaGame(str(path), config.utt_version)
     params = load_map(path, utt_version=config.utt_version, max_cycles=limit)
     state = game_lib.init(params)
-    step = _jit_step()
+    step = _jit_step(config.xla_fast_compile)
     capacity = params.num_slots
     bots, memory, policies = {}, {}, {}
     for p, a in enumerate(seats):
@@ -133,7 +134,7 @@ def play_game(config: TournamentConfig, map_path: str, p0, p1, agent_a: str, age
             bots[p] = make_java_bot(a.bot, jg.utt)
         elif isinstance(a, JaxAgent):
             memory[p] = a.init_state(params, p)
-            policies[p] = _jit_policy(a, p)
+            policies[p] = _jit_policy(a, p, config.xla_fast_compile)
         else:
             raise TypeError(f"play_game: seat {p} is neither a JaxAgent nor a java AgentSpec")
     key = jax.random.wrap_key_data(jnp.asarray(game_key_data(config.seed, stem, *names, game)))

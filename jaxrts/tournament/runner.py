@@ -211,8 +211,8 @@ class _Program:
     every game has its own lane from cycle 0 (the snapshots are per lane)."""
 
     def __init__(self, params, agents0, agents1, chunk_steps: int, trace: bool,
-                 lanes: int | None = None):
-        import jax
+                 lanes: int | None = None, fast_compile: bool = False):
+        from jaxrts.compile_options import jit
 
         self.params = params
         self.agents0, self.agents1 = tuple(agents0), tuple(agents1)
@@ -223,7 +223,7 @@ class _Program:
         self.lanes = None if not lanes else int(lanes)
         self._pad0 = _action_capacity(params, self.groups0, 0)
         self._pad1 = _action_capacity(params, self.groups1, 1)
-        self._chunk = jax.jit(self._chunk_impl)
+        self._chunk = jit(self._chunk_impl, fast=fast_compile)
 
     def seat_index(self, seat: int, name: str) -> np.ndarray:
         """The runtime index `(group, member)` of agent `name` on `seat`."""
@@ -662,7 +662,7 @@ class Tournament:
                 programs[(k0, k1)] = _Program(
                     params, [self.jax_agents[n] for n in kinds[k0]],
                     [self.jax_agents[n] for n in kinds[k1]], cfg.chunk_steps, cfg.save_traces,
-                    lanes=cfg.lanes)
+                    lanes=cfg.lanes, fast_compile=cfg.xla_fast_compile)
             prog = programs[(k0, k1)]
             key = ((k0, k1) + prog.batch_key(0, g[4]) + prog.batch_key(1, g[5])
                    if cfg.batch == "map" else (k0, k1, g[1], g[2], g[4], g[5]))

@@ -30,6 +30,7 @@ def test_valid_config_defaults_and_table_6_1_cycles():
     assert c.agents[2].bot == "Mayari" and c.agents[1].type == "java"
     assert c.cycles_for(MAP8) == 3000  # Table 6.1
     assert c.sampling == "deterministic" and c.games_per_matchup == 2
+    assert not c.xla_fast_compile and load(cfg(xla_fast_compile=True)).xla_fast_compile
     c = load(cfg(max_cycles={"basesWorkers8x8A": 123}))
     assert c.cycles_for(MAP8) == 123
 
@@ -51,6 +52,7 @@ def test_valid_config_defaults_and_table_6_1_cycles():
     (cfg(max_cycles={"basesWorkers8x8A": -5}), "max_cycles.basesWorkers8x8A"),
     (cfg(seed="zero"), "seed"),
     (cfg(save_traces="yes"), "save_traces"),
+    (cfg(xla_fast_compile=1), "xla_fast_compile"),
     (cfg(alpha_sweep=[]), "alpha_sweep"),
     (cfg(gamez=4), "gamez"),
     (cfg(agents=["WorkerRush", {"name": "ppo", "type": "checkpoint",

@@ -42,7 +42,8 @@ def _agents():
 def _config(out, **kw):
     raw = {"maps": [MAP8], "agents": ["biased", "uniform", "rows"], "games_per_matchup": 2,
            "max_cycles": {"basesWorkers8x8A": CYCLES}, "chunk_steps": 50, "seed": 3,
-           "output_dir": str(out), "save_traces": True, "alpha_sweep": [0.1, 1.0]}
+           "output_dir": str(out), "save_traces": True, "alpha_sweep": [0.1, 1.0],
+           "xla_fast_compile": True}
     raw.update(kw)
     return config_from_dict(raw, known_jax=["biased", "uniform", "rows"], known_java=[])
 

@@ -127,7 +127,7 @@ def _tournament(run, out, **kw):
     raw = {"maps": [MAP8], "games_per_matchup": 4, "max_cycles": {STEM: CYCLES},
            "agents": [{"name": "ppo", "type": "checkpoint", "path": str(run.run_dir)}, "WorkerRush"],
            "chunk_steps": CYCLES, "output_dir": str(out), "save_traces": True,
-           "dedupe_deterministic": False, "alpha_sweep": [0.1, 1.0]}
+           "dedupe_deterministic": False, "alpha_sweep": [0.1, 1.0], "xla_fast_compile": True}
     raw.update(kw)
     return config_from_dict(raw, known_jax=["WorkerRush"], known_java=["WorkerRush"])
 
@@ -290,7 +290,8 @@ def test_checkpoint_plays_a_java_bot_in_the_java_engine(java, run, tmp_path):
     raw = {"maps": [MAP8], "games_per_matchup": 2, "max_cycles": {STEM: 100},
            "agents": [{"name": "ppo", "type": "checkpoint", "path": str(run.run_dir)},
                       "java:WorkerRush"],
-           "output_dir": str(tmp_path), "java_check_every": 20, "alpha_sweep": [0.1, 1.0]}
+           "output_dir": str(tmp_path), "java_check_every": 20, "alpha_sweep": [0.1, 1.0],
+           "xla_fast_compile": True}
     cfg = config_from_dict(raw, known_jax=[], known_java=["WorkerRush"])
     recs = run_tournament(cfg, progress=False)
     assert len(recs) == 2 and {r.backend for r in recs} == {"java"}
