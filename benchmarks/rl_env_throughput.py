@@ -139,7 +139,7 @@ def run_subprocess(argv, timeout, log):
 
 
 def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats: int,
-               seed: int, capacity: str = "economic") -> dict:
+               seed: int, capacity: str = "economic", mask_form: str = "bool") -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -151,7 +151,7 @@ def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats:
 
     game_params = load_map(MAP, max_cycles=MAX_STEPS,
                            max_units=None if capacity == "cells" else capacity)
-    config = env_lib.EnvConfig(encoding=encoding)
+    config = env_lib.EnvConfig(encoding=encoding, packed_masks=mask_form == "packed")
     params = env_lib.make_params(game_params, config)
     if opponent == "selfplay":
         env = env_lib.SelfPlayEnv(config)
@@ -208,7 +208,8 @@ def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats:
         total_ends, total_overflow = total_ends + int(ends), total_overflow + int(overflow)
     best = min(times)
     return {"side": "jax", "num_envs": num_envs, "opponent": opponent, "encoding": encoding,
-            "channels": config.num_channels, "steps": steps, "compile_s": compile_s,
+            "channels": config.num_channels, "masks": mask_form, "steps": steps,
+            "compile_s": compile_s,
             "capacity": capacity, "slots": game_params.num_slots,
             "episodes_ended": total_ends, "slot_overflow": total_overflow,
             "call_s_min": best, "call_s_all": times, "steps_per_s": num_envs * steps / best,
@@ -272,7 +273,7 @@ def write_report(path: Path, header: dict, jax_recs, java_recs) -> str:
                         else f"error: {r.get('error', '?')[:60]} | |"))
     std = {}
     for r in jax_recs:
-        if "steps_per_s" in r and r["encoding"] == "standard":
+        if "steps_per_s" in r and r["encoding"] == "standard" and r["masks"] == "bool":
             std[(r["opponent"], r["num_envs"])] = r["steps_per_s"]
     for r in jax_recs:
         rate = r.get("steps_per_s")
@@ -282,9 +283,11 @@ def write_report(path: Path, header: dict, jax_recs, java_recs) -> str:
             continue
         ratio = rate / best_java[r["opponent"]] if r["opponent"] in best_java else float("nan")
         extra = ""
-        if r["encoding"] != "standard" and (r["opponent"], r["num_envs"]) in std:
-            extra = f" ({rate / std[(r['opponent'], r['num_envs'])]:.2f}x standard)"
-        lines.append(f"| jaxrts | {r['encoding']} ({r['channels']} ch){extra} | {r['opponent']} | "
+        if ((r["encoding"], r["masks"]) != ("standard", "bool")
+                and (r["opponent"], r["num_envs"]) in std):
+            extra = f" ({rate / std[(r['opponent'], r['num_envs'])]:.2f}x standard, bool masks)"
+        lines.append(f"| jaxrts | {r['encoding']} ({r['channels']} ch), {r['masks']} masks{extra} | "
+                     f"{r['opponent']} | "
                      f"{r['num_envs']} | {rate:,.0f} | {ratio:.1f}x |")
     caps = sorted({(r.get("capacity"), r.get("slots")) for r in jax_recs if "steps_per_s" in r})
     overflow = sum(r.get("slot_overflow", 0) for r in jax_recs if "steps_per_s" in r)
@@ -304,6 +307,9 @@ def main(argv=None) -> int:
     ap.add_argument("--java-envs", default="16,64")
     ap.add_argument("--opponents", default="selfplay,passive")
     ap.add_argument("--encodings", default="standard,extended")
+    ap.add_argument("--mask-forms", default="bool,packed",
+                    help="Observation.action_mask forms: bool (78 per cell) and/or packed "
+                         "(EnvConfig.packed_masks: 3 uint32 per cell)")
     ap.add_argument("--steps", type=int, default=0, help="JAX steps per call (default: by size)")
     ap.add_argument("--java-steps", type=int, default=400)
     ap.add_argument("--repeats", type=int, default=3)
@@ -325,7 +331,8 @@ def main(argv=None) -> int:
             java_worker(spec["envs"], spec["steps"], spec["warmup"], a.seed, emit)
         else:
             emit(jax_worker(spec["num_envs"], spec["opponent"], spec["encoding"], spec["steps"],
-                            spec["repeats"], a.seed, spec.get("capacity", "economic")))
+                            spec["repeats"], a.seed, spec.get("capacity", "economic"),
+                            spec.get("masks", "bool")))
         return 0
 
     if a.quick:
@@ -343,11 +350,13 @@ def main(argv=None) -> int:
     for opponent in a.opponents.split(","):
         for encoding in a.encodings.split(","):
             ext_envs = [int(x) for x in a.extended_envs.split(",") if x] or jax_envs
-            for n in (jax_envs if encoding == "standard" else ext_envs):
-                steps = a.steps or max(8, min(256, 16384 // n))
-                jax_recs += run_subprocess(["--worker", json.dumps({
-                    "side": "jax", "num_envs": n, "opponent": opponent, "encoding": encoding,
-                    "steps": steps, "repeats": a.repeats, "capacity": a.capacity})], 1800, log)
+            for form in a.mask_forms.split(","):
+                for n in (jax_envs if encoding == "standard" else ext_envs):
+                    steps = a.steps or max(8, min(256, 16384 // n))
+                    jax_recs += run_subprocess(["--worker", json.dumps({
+                        "side": "jax", "num_envs": n, "opponent": opponent, "encoding": encoding,
+                        "masks": form, "steps": steps, "repeats": a.repeats,
+                        "capacity": a.capacity})], 1800, log)
     out = Path(a.out_md) if a.out_md else Path("/tmp/rl_env_throughput.md")
     print(write_report(out, header, [r for r in jax_recs if r.get("side") == "jax" or "error" in r],
                        [r for r in java_recs if r.get("side") == "java"]))

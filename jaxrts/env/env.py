@@ -47,7 +47,10 @@ class EnvConfig:
     `terrain_planes=False`) or "extended" (73 channels); `reserved_channel` adds the cells
     reserved by in-progress actions; `pad_as_wall` marks padded cells as walls instead of zeros.
     `filtered_masks`: exclude destinations reserved by in-progress actions and produces the player
-    cannot afford on top of pending costs (thesis §7.3). `reward`: component options and weights.
+    cannot afford on top of pending costs (thesis §7.3). `packed_masks`: `Observation.action_mask`
+    as 3 uint32 words per cell instead of 78 bools (`masks.unpack_mask` gives the bool form; the
+    networks and wrappers accept either), 26x less memory to write, carry and store in a
+    rollout buffer. `reward`: component options and weights.
     """
 
     encoding: str = "standard"
@@ -55,6 +58,7 @@ class EnvConfig:
     reserved_channel: bool = False
     pad_as_wall: bool = False
     filtered_masks: bool = False
+    packed_masks: bool = False
     reward: rewards_lib.RewardConfig = dataclasses.field(default_factory=rewards_lib.RewardConfig)
 
     def __post_init__(self):
@@ -93,7 +97,7 @@ class Observation:
     """What a policy needs: the planes and the masks that go with them. Cells are `y*Wp + x`."""
 
     planes: jnp.ndarray  # (Hp, Wp, C)
-    action_mask: jnp.ndarray  # (Hp*Wp, 78) bool
+    action_mask: jnp.ndarray  # (Hp*Wp, 78) bool, or (Hp*Wp, 3) uint32 with `packed_masks`
     source_mask: jnp.ndarray  # (Hp*Wp,) bool
 
 
@@ -104,7 +108,8 @@ def observe_player(config: EnvConfig, params: GameParams, state: GameState, play
                              reserved_channel=config.reserved_channel,
                              pad_as_wall=config.pad_as_wall)
     cell_mask, source = masks_lib.action_masks(params, state, player,
-                                               filtered=config.filtered_masks)
+                                               filtered=config.filtered_masks,
+                                               packed=config.packed_masks)
     return Observation(planes=planes, action_mask=cell_mask, source_mask=source)
 
 

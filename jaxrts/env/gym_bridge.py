@@ -32,6 +32,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from jaxrts.env import env as env_lib
+from jaxrts.env import masks as masks_lib
 from jaxrts.env import observation as obs_lib
 from jaxrts.env import rewards as rewards_lib
 from jaxrts.env.batching import vmap_games
@@ -217,7 +218,8 @@ class MicroRTSGridModeVecEnv(gymnasium.vector.VectorEnv):
         h, w = self.height, self.width
         lead = obs.planes.shape[:-3]
         planes = obs.planes[..., :h, :w, :]
-        cm = obs.action_mask.reshape(lead + (p.padded_height, p.padded_width, -1))[..., :h, :w, :]
+        cm = masks_lib.bool_mask(obs.action_mask)
+        cm = cm.reshape(lead + (p.padded_height, p.padded_width, -1))[..., :h, :w, :]
         sm = obs.source_mask.reshape(lead + (p.padded_height, p.padded_width))[..., :h, :w]
         return env_lib.Observation(planes=planes, action_mask=cm.reshape(lead + (h * w, -1)),
                                    source_mask=sm.reshape(lead + (h * w,)))

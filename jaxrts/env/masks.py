@@ -300,6 +300,16 @@ def unpack_mask(words):
     return _unpack(words[..., 0], words[..., 1], words[..., 2])
 
 
+def is_packed(mask) -> bool:
+    """Whether a cell mask is the packed `(..., 3)` uint32 form (else `(..., 78)` bool)."""
+    return mask.dtype == _U and mask.shape[-1] == PACKED_WORDS
+
+
+def bool_mask(mask):
+    """A cell mask, packed or not, as `(..., 78)` bool."""
+    return unpack_mask(mask) if is_packed(mask) else mask
+
+
 def action_masks(params: GameParams, state: GameState, player, *, filtered: bool = False,
                  packed: bool = False):
     """`(cell_mask, source)` of `player` (may be traced): `cell_mask` `(Hp*Wp, 78)` bool, or
@@ -424,7 +434,7 @@ def random_valid_rows(key, cell_mask, source, bits=None):
     incl = jnp.cumsum(pc)
     excl = incl - pc
     total = incl[-1]
-    packed_in = cell_mask.dtype == _U
+    packed_in = is_packed(cell_mask)
     if bits is None:
         bits = jax.random.bits(key, (cells,), _U)
     trips = (batch_max(total) + k - 1) // k
@@ -555,5 +565,5 @@ def sample_collision_free_selfplay(key, params: GameParams, state: GameState, lo
 
 __all__ = ["MASK_ATTACK", "MASK_HARVEST", "MASK_LEN", "MASK_MOVE", "MASK_PRODUCE_DIR",
            "MASK_PRODUCE_TYPE", "MASK_RETURN", "MASK_SEGMENTS", "MASK_TYPE", "PACKED_WORDS",
-           "action_masks", "pack_mask", "random_valid_rows", "sample_collision_free",
-           "sample_collision_free_selfplay", "unpack_mask"]
+           "action_masks", "bool_mask", "is_packed", "pack_mask", "random_valid_rows",
+           "sample_collision_free", "sample_collision_free_selfplay", "unpack_mask"]

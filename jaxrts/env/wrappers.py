@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxrts.env import masks as masks_lib
 from jaxrts.env import observation as obs_lib
 from jaxrts.env import symmetry as sym
 from jaxrts.env.batching import batch_any
@@ -331,7 +332,9 @@ class SymmetryAugmentation(Wrapper):
     def _flip(self, obs, mode, params):
         g = params.game
         perm = sym.obs_channel_permutation(mode, self._names)
-        mask, source = sym.flip_mask(obs.action_mask, obs.source_mask, mode, g)
+        mask, source = sym.flip_mask(masks_lib.bool_mask(obs.action_mask), obs.source_mask, mode, g)
+        if masks_lib.is_packed(obs.action_mask):
+            mask = masks_lib.pack_mask(mask)
         return obs.replace(planes=sym.flip_obs(obs.planes, mode, g, perm), action_mask=mask,
                            source_mask=source)
 

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxrts.env.masks import bool_mask
 from jaxrts.nets import heads
 from jaxrts.nets.aux_heads import AUX_HEADS, AUX_MODULES
 from jaxrts.nets.backbones import GridNetBackbone, ImpalaBackbone, UNetBackbone
@@ -169,7 +170,9 @@ class ActorCritic(nn.Module):
     def act(self, obs, action_mask, source_mask, key=None, actions=None, greedy: bool = False,
             hierarchical: bool = False) -> PolicyOutput:
         """Sample (`key`), take the greedy action (`greedy=True`), or evaluate given `actions`
-        (B, HW, 7); `action_mask` (B, HW, 78) and `source_mask` (B, HW) as the env gives them."""
+        (B, HW, 7); `action_mask` (B, HW, 78) bool or packed (B, HW, 3) uint32, and `source_mask`
+        (B, HW), as the env gives them."""
+        action_mask = bool_mask(action_mask)
         out = self(obs)
         if actions is None and key is None and not greedy:
             raise ValueError("act: pass `key` to sample, `actions` to evaluate, or greedy=True")

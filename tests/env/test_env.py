@@ -209,3 +209,35 @@ def test_bad_input_is_named(p8):
     obs, state = env.reset(jax.random.PRNGKey(0), params)
     with pytest.raises(ValueError, match=r"action must have shape \(2, 64, 7\)"):
         env.step(jax.random.PRNGKey(0), state, jnp.zeros((64, 7), jnp.int32), params)
+
+
+def test_packed_masks_are_the_bool_masks_packed(p8):
+    """`packed_masks=True` changes only the mask's form: over a self-play rollout (the sampler
+    draws the same rows from either form, so the games are the same), every packed mask is the
+    bool mask packed, and the other outputs are equal; the symmetry wrapper flips packed masks
+    as it flips bool ones."""
+    from jaxrts.env import wrappers as W
+
+    params = env_lib.make_params(p8)
+    key = jax.random.PRNGKey(5)
+    plain = rollout(env_lib.SelfPlayEnv(), params, key, 30)
+    packed = rollout(env_lib.SelfPlayEnv(env_lib.EnvConfig(packed_masks=True)), params, key, 30)
+    obs_b, obs_p = plain[7], packed[7]
+    assert obs_p.action_mask.dtype == jnp.uint32 and obs_p.action_mask.shape[-1] == 3
+    np.testing.assert_array_equal(np.asarray(obs_p.action_mask),
+                                  np.asarray(masks_lib.pack_mask(obs_b.action_mask)))
+    np.testing.assert_array_equal(np.asarray(masks_lib.unpack_mask(obs_p.action_mask)),
+                                  np.asarray(obs_b.action_mask))
+    assert np.asarray(obs_b.source_mask).any()
+    for a, b in zip(jax.tree.leaves(plain[:7]), jax.tree.leaves(packed[:7])):
+        if a.shape == b.shape:
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+    def flipped(config):
+        env = W.SymmetryAugmentation(env_lib.SelfPlayEnv(config), modes=(1,))
+        return jax.jit(env.reset)(key, params)[0]
+
+    fb, fp = flipped(env_lib.EnvConfig()), flipped(env_lib.EnvConfig(packed_masks=True))
+    np.testing.assert_array_equal(np.asarray(fp.action_mask),
+                                  np.asarray(masks_lib.pack_mask(fb.action_mask)))
+    assert not np.array_equal(np.asarray(fb.action_mask), np.asarray(plain[0].action_mask[0]))

@@ -199,3 +199,32 @@ def test_autoregressive_head_conditions_on_earlier_components():
 def test_split_rejects_wrong_width():
     with pytest.raises(ValueError, match="78"):
         heads.split(jnp.zeros((3, 77)))
+
+
+def test_act_takes_packed_masks():
+    """`ActorCritic.act` with the env's packed masks (`EnvConfig(packed_masks=True)`) samples,
+    scores and takes the greedy action exactly as with the bool masks."""
+    from jaxrts.env.masks import pack_mask
+    from jaxrts.nets import make_network
+    from tests.nets.netutil import game_obs, masks_for, random_params
+
+    rng = np.random.default_rng(4)
+    obs = game_obs(rng, 2, 8, 8)
+    mask, source = masks_for(obs, rng)
+    net = make_network("unet", channels=8)
+    params = random_params(net, (1, 8, 8, 27))
+
+    @fast_jit
+    def run(params, obs, mask, source, key):
+        out = []
+        for m in (mask, pack_mask(mask)):
+            s = net.apply(params, obs, m, source, key, method=net.act)
+            g = net.apply(params, obs, m, source, greedy=True, method=net.act)
+            out.append((s.actions, s.log_prob, s.entropy, g.actions))
+        return out
+
+    bools, packed = run(params, jnp.asarray(obs), jnp.asarray(mask), jnp.asarray(source),
+                        jax.random.PRNGKey(0))
+    for a, b in zip(bools, packed):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert np.asarray(source).any()
