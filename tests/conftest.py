@@ -57,6 +57,26 @@ def pytest_configure(config):
     configure_jax_cache()
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _release_module_programs():
+    """After each test file: drop JAX's in-memory caches (traced functions, compiled programs)
+    and collect. With `--dist loadfile` a process runs many files one after another; what each
+    file left alive (its jitted functions and their executables, and the Python objects they
+    hold) made every later garbage collection walk it. In a full `-n 2` run (2026-12-15, this
+    2-core machine, fresh compilation cache) the files' Python-heavy work (tracing, lowering)
+    ran 3-4x slower than alone, and the suite took 1,951 s; with the caches cleared after each
+    file, 1,171 s. (Freezing the survivors with `gc.freeze()` as well changed nothing measurable:
+    1,220 s.) A later file that needs one of the dropped programs gets it back from the
+    persistent compilation cache."""
+    yield
+    import gc
+
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
+
+
 @pytest.fixture(scope="session")
 def java():
     """The Java oracle's classes (`jaxrts.validation.oracle.java_classes()`), with the JVM
@@ -75,25 +95,27 @@ def java():
     return J
 
 
-# The costliest test files first (seconds of wall in `-n 2` runs on 2 cores, 2026-12-15; the
-# train/ figures from a run at load ~5, about twice a quiet CI's): with `--dist loadfile`
+# The costliest test files first (seconds of test time in a full `-n 2` run on 2 cores with a
+# fresh compilation cache, 2026-12-15, after `_release_module_programs`): with `--dist loadfile`
 # pytest-xdist hands whole files to its processes in collection order, so starting with the
 # long ones keeps both processes busy to the end instead of leaving one long file running
 # alone. Files not listed keep their order after these.
 _COSTLIEST_FIRST = (
-    "tests/train/test_policy.py",  # 840 s at load ~5
-    "tests/train/test_ppo.py",  # 620 s at load ~5
-    "tests/agents/test_bot_parity.py",  # 560 s
-    "tests/train/test_learning.py",  # 370 s at load ~5
-    "tests/env/test_wrappers.py",  # 470 s
-    "tests/env/test_gym_bridge.py",  # 250 s
-    "tests/env/test_masks.py",  # 250 s
-    "tests/tournament/test_java_mode.py",  # 190 CPU s
-    "tests/train/test_trainer.py",  # 200 s at load ~5
-    "tests/tournament/test_bot_tournament.py",  # 175 s at load ~6
-    "tests/nets/test_shapes.py",  # 110 CPU s
-    "tests/env/test_game.py",  # 180 s
-    "tests/env/test_differential.py",  # 175 s
+    "tests/agents/test_bot_parity.py",  # 265 s
+    "tests/train/test_policy.py",  # 174 s
+    "tests/train/test_learning.py",  # 170 s
+    "tests/env/test_masks.py",  # 133 s
+    "tests/env/test_differential.py",  # 120 s
+    "tests/env/test_game.py",  # 118 s
+    "tests/nets/test_shapes.py",  # 108 s
+    "tests/env/test_env.py",  # 105 s
+    "tests/env/test_gym_bridge.py",  # 103 s
+    "tests/agents/test_random_bots.py",  # 102 s
+    "tests/env/test_wrappers.py",  # 88 s
+    "tests/train/test_ppo.py",  # 86 s
+    "tests/tournament/test_bot_tournament.py",  # 66 s
+    "tests/tournament/test_runner.py",  # 63 s
+    "tests/train/test_trainer.py",  # 55 s
 )
 
 
