@@ -19,8 +19,7 @@ import json
 import sys
 from pathlib import Path
 
-HISTORY_FILE = "history.json"
-FINAL_FILE = "final_eval.json"
+from jaxrts.train.trainer import FINAL_EVAL_FILE, HISTORY_FILE
 
 
 class RunDirError(ValueError):
@@ -39,7 +38,7 @@ def read_run(run_dir: str | Path) -> tuple[list[dict], dict | None]:
         raise RunDirError(f"{path}: not valid JSON ({err})") from None
     if not isinstance(history, list) or not all(isinstance(h, dict) and "step" in h for h in history):
         raise RunDirError(f"{path}: expected a list of records with a 'step' field")
-    final_path = run_dir / FINAL_FILE
+    final_path = run_dir / FINAL_EVAL_FILE
     final = json.loads(final_path.read_text()) if final_path.is_file() else None
     return history, final
 

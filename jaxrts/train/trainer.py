@@ -34,6 +34,7 @@ from jaxrts.train.config import ConfigError, OpponentGroup, TrainConfig, eval_bo
 from jaxrts.train.logging import RunLogger, summarize
 
 HISTORY_FILE = "history.json"
+FINAL_EVAL_FILE = "final_eval.json"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -233,7 +234,7 @@ def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None
                                else make_evaluator(trainer, bots, names, config.final_eval_games,
                                                    config.eval_deterministic))
             final = final_evaluator(runner.params, _eval_key(config, -1 & 0x7FFFFFFF))
-            (run_dir / "final_eval.json").write_text(json.dumps(final, indent=1))
+            (run_dir / FINAL_EVAL_FILE).write_text(json.dumps(final, indent=1))
             if stream is not None:
                 stream.write("final evaluation: " + ", ".join(
                     f"{k} {v['wins']}/{v['games']} won" for k, v in final.items()) + "\n")
