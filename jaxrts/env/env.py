@@ -120,7 +120,12 @@ def _check_rows(action, params: GameParams, lead: tuple[int, ...]):
     if tuple(action.shape) != want:
         raise ValueError(f"action must have shape {want} (rows per padded cell), got "
                          f"{tuple(action.shape)}")
-    return jnp.asarray(action, jnp.int32)
+    action = jnp.asarray(action)
+    # Integer rows go to the engine as they are (int8 rows are a quarter of int32's memory);
+    # anything else (bool, float) is converted as before.
+    if jnp.issubdtype(action.dtype, jnp.integer):
+        return action
+    return action.astype(jnp.int32)
 
 
 def _select(done, a, b):
@@ -159,8 +164,7 @@ class SelfPlayEnv:
         del key  # the engine is deterministic
         action = _check_rows(action, params.game, (2,))
         prev = state.game
-        game, step_info = game_lib.step(params.game, prev, AgentRows(action[0]),
-                                        AgentRows(action[1]))
+        game, step_info = game_lib.step_self_play(params.game, prev, action)
         raw = jnp.stack([rewards_lib.reward_components(params.game, prev, game, step_info, p,
                                                        self.config.reward) for p in (0, 1)])
         reward = raw @ params.reward_weights

@@ -96,6 +96,15 @@ def step(params: GameParams, state: GameState, action_p0, action_p1):
     return _finish(params, state, trace)
 
 
+def step_self_play(params: GameParams, state: GameState, rows):
+    """`step` with both players' GridNet rows stacked, `(2, cells, 7)` of any integer dtype
+    (player 0 first): what a self-play env receives from a policy that acts for both seats. The
+    decode loop reads the stack in place instead of copying out each player's rows."""
+    trace = issue_lib.IssueTrace.empty(params.num_slots)
+    state, trace = issue_lib.issue_agent_stacked(params, state, (0, 1), rows, trace)
+    return _finish(params, state, trace)
+
+
 NO_PLAYER = -2  # a player id that owns no unit: issuing rows for it does nothing
 
 
@@ -112,9 +121,9 @@ def step_seated(params: GameParams, state: GameState, learner: AgentRows, oppone
     """
     seat = jnp.asarray(learner_seat, jnp.int32)
     if isinstance(opponent, AgentRows):
-        rows0 = jnp.where(seat == 0, learner.rows, opponent.rows)
-        rows1 = jnp.where(seat == 0, opponent.rows, learner.rows)
-        return step(params, state, AgentRows(rows0), AgentRows(rows1))
+        rows = jnp.where(seat == 0, jnp.stack([learner.rows, opponent.rows]),
+                         jnp.stack([opponent.rows, learner.rows]))
+        return step_self_play(params, state, rows)
     trace = issue_lib.IssueTrace.empty(params.num_slots)
     state, trace = issue_lib.issue(params, state, jnp.where(seat == 0, 0, NO_PLAYER), learner,
                                    trace)

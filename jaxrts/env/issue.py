@@ -139,7 +139,36 @@ def issue_agent_rows(params: GameParams, state: GameState, player, action: Agent
 
 def issue_agent_players(params: GameParams, state: GameState, players, trace: IssueTrace):
     """Java `JNIAI.getAction` + `issueSafe` for GridNet rows (spec §5.1–5.5), for one player or
-    for both in issue order (`players`: `((player, AgentRows), ...)`, static).
+    for both in issue order (`players`: `((player, AgentRows), ...)`, static). See
+    `_decode_and_store`."""
+    rows = [r.rows for _, r in players]
+
+    def row_at(phase, c):
+        # One gather per player's rows rather than a stacked copy of every player's rows.
+        row = rows[0][c]
+        for i, r in enumerate(rows[1:], start=1):
+            row = jnp.where(phase == i, r[c], row)
+        return row
+
+    return _decode_and_store(params, state, tuple(p for p, _ in players), row_at, trace)
+
+
+def issue_agent_stacked(params: GameParams, state: GameState, player_ids, rows,
+                        trace: IssueTrace):
+    """`issue_agent_players` with the players' rows stacked, `(len(player_ids), cells, 7)` of
+    any integer dtype: the decode loop reads them in place (one gather per unit), where
+    slicing the stack into per-player arrays would copy every row first."""
+    player_ids = tuple(player_ids)
+    if rows.shape[0] != len(player_ids):
+        raise ValueError(f"rows must have a leading axis of {len(player_ids)} (one per player), "
+                         f"got shape {tuple(rows.shape)}")
+    return _decode_and_store(params, state, player_ids, lambda phase, c: rows[phase, c], trace)
+
+
+def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
+                      trace: IssueTrace):
+    """The decoder and store of `issue_agent_players` (`row_at(phase, cell)`: the row of the
+    `phase`-th player at `cell`).
 
     The decoder walks a player's idle units in cell order (`y*Wp + x` orders cells as Java's
     `y*W + x` does); each row is decoded, and its reservation (valid or not: phantom
@@ -166,12 +195,12 @@ def issue_agent_players(params: GameParams, state: GameState, players, trace: Is
     cell = state.y.astype(jnp.int32) * params.padded_width + state.x.astype(jnp.int32)
     owner = state.owner.astype(jnp.int32)
     free = state.alive & ~state.busy
-    idle = [free & (owner == p) for p, _ in players]
+    idle = [free & (owner == p) for p in player_ids]
     # One key orders every unit to decode: the i-th player's units come after the earlier ones'.
     key = jnp.full((n,), _BIG, jnp.int32)
     for i, mask in enumerate(idle):
         key = jnp.where(mask, cell + i * cells, key)
-    first = players[0][0]
+    first = player_ids[0]
     pending, pending_cost = pending_reservations(params, state)
     resources = state.player_resources
 
@@ -188,16 +217,13 @@ def issue_agent_players(params: GameParams, state: GameState, players, trace: Is
         s = jnp.argmin(jnp.where(key > last, key, _BIG))
         k = key[s]
         active = k < _BIG  # False once this game has no idle unit left (batched loops)
-        phase = k // cells  # index into `players`
+        phase = k // cells  # index into `player_ids`
         c = k % cells  # the unit's cell
-        player = jnp.where(phase == 0, first, players[-1][0])
+        player = jnp.where(phase == 0, first, player_ids[-1])
         units = rules.Units(unit_type=state.unit_type[s].astype(jnp.int32), owner=player,
                             x=c % params.padded_width, y=c // params.padded_width,
                             resources=state.resources[s])
-        # One gather per player's rows rather than a stacked copy of every player's rows.
-        row = players[0][1].rows[c]
-        for i, (_, r) in enumerate(players[1:], start=1):
-            row = jnp.where(phase == i, r.rows[c], row)
+        row = row_at(phase, c)
         act = rules.decode_row(row, units.x, units.y)
         pos = rules.reserved_position(params, units.x, units.y, act)
         cost = jnp.where(jnp.arange(2) == player, rules.reserved_cost(params, act), 0)
@@ -246,7 +272,7 @@ def issue_agent_players(params: GameParams, state: GameState, players, trace: Is
         invalid=trace.invalid | (stored & (issued.action_type == NONE)
                                  & (issued.duration != -1)))
     # Sequence numbers were next_seq + key; jump past every key for later issues.
-    return state.replace(next_seq=state.next_seq + len(players) * cells), trace
+    return state.replace(next_seq=state.next_seq + len(player_ids) * cells), trace
 
 
 def issue_action_list(params: GameParams, state: GameState, player, action: ActionList,

@@ -321,15 +321,15 @@ def action_masks(params: GameParams, state: GameState, player, *, filtered: bool
     raw, lo, hi, nb_cell = _raw_components(params, state, player)
     if filtered:
         raw = _filter_raw(params, state, raw, nb_cell, player)
-    # Materialised once: XLA:CPU would otherwise fuse (and so recompute) the whole per-cell
-    # computation into each consumer (the words, the source plane).
+    # Asks for the per-cell components to be materialised once rather than fused (and so
+    # recomputed) into each consumer. XLA:CPU (jaxlib 0.10) drops optimization barriers before
+    # fusion, so there it changes nothing; backends that keep them get the boundary.
     raw, lo, hi = jax.lax.optimization_barrier((raw, lo, hi))
     w0, w1, w2 = _assemble(raw, lo, hi)
     source = _field(raw, _RAW_SOURCE, 1) == 1
     if packed:
         return _stack_words(w0, w1, w2), source
-    # The words are materialised first: fused into the 78-wide unpacking loop, their whole
-    # computation would be redone for every entry.
+    # As above: the words before the 78-wide unpacking loop (a no-op on XLA:CPU).
     w0, w1, w2 = jax.lax.optimization_barrier((w0, w1, w2))
     return _unpack(w0, w1, w2), source
 
@@ -405,25 +405,26 @@ def _draw(w0, w1, w2, bits):
 
 def _unpack_rows(packed):
     return ((packed[..., None] >> jnp.array(_ROW_SHIFTS, _U)) & jnp.array(_ROW_FIELD_MASKS, _U)
-            ).astype(jnp.int32)
+            ).astype(jnp.int8)
 
 
 def random_valid_rows(key, cell_mask, source, bits=None):
-    """`(Hp*Wp, 7)` int32: at each source cell, every component uniform among the options its
-    segment of `cell_mask` allows (0 where none is); other cells 0. `cell_mask` is `(Hp*Wp, 78)`
-    bool or packed `(Hp*Wp, 3)` uint32 (`action_masks(..., packed=True)`); `source` `(Hp*Wp,)`.
-    Each source cell's uint32 of `bits` (default `jax.random.bits(key, (Hp*Wp,))`; a caller may
-    pass its own, e.g. `sampling.hash_bits` in benchmarks, and `key` is then unused) is split in
-    mixed radix by the cell's option counts, like `sampling.rows_from_bits` (their product is
-    at most 526,848, so each choice is off uniform by at most 1 part in 8,152).
+    """`(Hp*Wp, 7)` int8 rows (every component fits; a quarter of the memory of int32 rows, and
+    the engine takes any integer rows): at each source cell, every component uniform among the
+    options its segment of `cell_mask` allows (0 where none is); other cells 0. `cell_mask` is
+    `(Hp*Wp, 78)` bool or packed `(Hp*Wp, 3)` uint32 (`action_masks(..., packed=True)`);
+    `source` `(Hp*Wp,)`. Each source cell's uint32 of `bits` (default
+    `jax.random.bits(key, (Hp*Wp,))`; a caller may pass its own, e.g. `sampling.hash_bits` in
+    benchmarks, and `key` is then unused) is split in mixed radix by the cell's option counts,
+    like `sampling.rows_from_bits` (their product is at most 526,848, so each choice is off
+    uniform by at most 1 part in 8,152).
 
     Only the source cells are visited (why: packing and sampling all `Hp*Wp` cells' 78 entries
     cost several engine steps, and a game has a handful of idle units): the source cells are
-    ranked through a bitboard of `source` (rank = popcounts of the lower bits, elementwise) and
-    handled `SAMPLE_CHUNK` at a time, each chunk gathering its cells' mask rows and bits and
-    drawing their rows into a table by rank; one dense pass then reads each source cell's row
-    from the table (a gather, not a scatter). The trip count is the batch's largest under
-    `vmap_games`. The rows are those of sampling every cell with the same bits."""
+    found through a bitboard of `source` (the r-th one by popcounts, elementwise) and handled
+    `SAMPLE_CHUNK` at a time, each chunk gathering its cells' mask rows and bits and scattering
+    the drawn rows to their cells. The trip count is the batch's largest under `vmap_games`.
+    The rows are those of sampling every cell with the same bits."""
     cells = source.shape[-1]
     k = SAMPLE_CHUNK
     nwords = -(-cells // 32)
@@ -438,9 +439,8 @@ def random_valid_rows(key, cell_mask, source, bits=None):
     if bits is None:
         bits = jax.random.bits(key, (cells,), _U)
     trips = (batch_max(total) + k - 1) // k
-    slots = -(-cells // k) * k  # room for every cell's row, by rank
 
-    def body(j, table):
+    def body(j, packed):
         r = j * k + jnp.arange(k, dtype=jnp.int32)
         w = jnp.minimum(jnp.sum(incl[None, :] <= r[:, None], axis=1), nwords - 1)
         bit = _select_bit(src_words[w], r - excl[w])
@@ -448,13 +448,9 @@ def random_valid_rows(key, cell_mask, source, bits=None):
         rowmask = cell_mask[cell]
         words = rowmask if packed_in else pack_mask(rowmask)
         drawn = _draw(words[:, 0], words[:, 1], words[:, 2], bits[cell])
-        return jax.lax.dynamic_update_slice(table, drawn, (j * k,))
+        return packed.at[jnp.where(r < total, cell, cells)].set(drawn, mode="drop")
 
-    table = jax.lax.fori_loop(0, trips, body, jnp.zeros((slots,), _U))
-    # Rank of each cell among the source cells: popcount of the source bits below it.
-    below = jax.lax.population_count(src_words[:, None] & ((_U(1) << lane) - 1))
-    rank = (excl[:, None] + below.astype(jnp.int32)).reshape(-1)[:cells]
-    packed = jnp.where(source, table[jnp.minimum(rank, slots - 1)], 0)
+    packed = jax.lax.fori_loop(0, trips, body, jnp.zeros((cells,), _U))
     return _unpack_rows(packed)
 
 

@@ -237,8 +237,8 @@ def observe(params: GameParams, state: GameState, player, *, encoding: str = "st
 
 
 # The standard encoding from one word per cell: the cell's features as small fields, then each
-# channel is one compare of one field (a single 29-wide elementwise pass over a materialised
-# word, instead of a gather per feature per cell and a plane per channel).
+# channel is one compare of one field (a single 29-wide elementwise pass over the cells' words,
+# after one gather per cell, instead of a gather per feature per cell and a plane per channel).
 _F_HP, _F_RES, _F_OWNER, _F_TYPE, _F_ACTION, _F_WALL, _F_RESERVED = 0, 3, 6, 8, 12, 15, 16
 
 
@@ -277,6 +277,8 @@ def _observe_standard(params: GameParams, state: GameState, player, terrain_plan
     if reserved_channel:
         word = word | (reserved_cells(params, state).astype(i32) << _F_RESERVED)
     word = jnp.where(on_board | pad_as_wall, word, -1)  # -1: a cell without any encoding
+    # A fusion boundary before the C-wide compare where the backend keeps one (XLA:CPU in
+    # jaxlib 0.10 drops optimization barriers before fusion).
     word = jax.lax.optimization_barrier(word)
     specs = _standard_specs(terrain_planes, reserved_channel)
     shift = jnp.array([s for s, _, _ in specs], i32)
