@@ -19,7 +19,7 @@ from flax import struct
 
 from jaxrts.agents import primitives as P
 from jaxrts.agents.abstraction import (AA_ATTACK, AA_BUILD, AA_HARVEST, AA_TRAIN, Orders,
-                                       apply_orders, translate)
+                                       apply_orders, fill_only_actions, translate)
 from jaxrts.env import rules
 from jaxrts.env.state import GameParams, GameState
 from jaxrts.env.units import BARRACKS, BASE, HEAVY, LIGHT, RANGED, RESOURCE, WORKER
@@ -219,19 +219,41 @@ def scripted_policy(spec: BotSpec, key, params: GameParams, state: GameState, bs
     """One `getAction(player, gs)` of the bot `spec`: `(ActionList, bot_state)`.
 
     PassiveAI assigns nothing, so its table stays empty and `translate` gives every free unit
-    NONE(10) in unit order, which is exactly `PassiveAI.getAction`."""
+    NONE(10) in unit order, which is exactly `PassiveAI.getAction`; with the spec a constant,
+    that list is built directly (`fill_only_actions`)."""
     del key
+    fam = _static_family(spec)
+    if fam == FAMILY_PASSIVE:
+        return fill_only_actions(params, state, player, P.unit_rank(state)[1]), bs
     ctx = Ctx(params, state, bs, player)
-    w_orders, flag = worker_rush_orders(ctx, spec.melee, spec.plusplus)
-    u_orders = unit_rush_orders(ctx, spec.unit_type, spec.melee)
     none = Orders.empty(ctx.n)
-    fam = spec.family
-    orders = jax.tree.map(
-        lambda a, b, c: jnp.where(fam == FAMILY_WORKER, a, jnp.where(fam == FAMILY_UNIT, b, c)),
-        w_orders, u_orders, none)
-    flag = jnp.where(fam == FAMILY_WORKER, flag, bs.flag)
+    if fam is None:  # a traced spec (one program for every bot, e.g. a tournament's vmap)
+        w_orders, flag = worker_rush_orders(ctx, spec.melee, spec.plusplus)
+        u_orders = unit_rush_orders(ctx, spec.unit_type, spec.melee)
+        fam = spec.family
+        orders = jax.tree.map(
+            lambda a, b, c: jnp.where(fam == FAMILY_WORKER, a,
+                                      jnp.where(fam == FAMILY_UNIT, b, c)),
+            w_orders, u_orders, none)
+        flag = jnp.where(fam == FAMILY_WORKER, flag, bs.flag)
+    elif fam == FAMILY_WORKER:
+        orders, flag = worker_rush_orders(ctx, spec.melee, spec.plusplus)
+    elif fam == FAMILY_UNIT:
+        orders, flag = unit_rush_orders(ctx, spec.unit_type, spec.melee), bs.flag
+    else:
+        orders, flag = none, bs.flag
     bs = apply_orders(state, bs, orders, ctx.unit_rank).replace(flag=flag)
     return translate(params, state, bs, player, ctx.unit_rank)
+
+
+def _static_family(spec: BotSpec):
+    """The spec's family as a Python int when it is a constant (a bot of the registry, closed
+    over by its policy), else None (traced). A constant family computes only its own orders:
+    the same result as the select over all three, without the other families' queries and
+    paths."""
+    if isinstance(spec.family, jax.core.Tracer):
+        return None
+    return int(spec.family)
 
 
 def make_policy(spec: BotSpec):

@@ -259,3 +259,39 @@ def test_train_directions_equal_the_per_unit_rule(params8):
                 params8, state, jnp.full((n,), product, jnp.int32), free, 0))
             want = np.asarray(per_unit(params8, state, jnp.arange(n), product, free))
             assert np.array_equal(got[own], want[own]), product
+
+
+def test_constant_spec_policies_equal_the_traced_program(params8):
+    """A registry bot's policy closes over its spec as a constant and computes only its own
+    family's orders (PassiveAI: its fill list directly, `abstraction.fill_only_actions`); the
+    runner's and the tournament's program takes the spec as a traced argument and selects among
+    every family. Both give the same list and bot state on every cycle of a game in which the
+    bots harvest, train, build and fight (and on every earlier snapshot)."""
+    from jaxrts.agents import rush
+
+    bots = [registry.get_bot(n) for n in ("PassiveAI", "WorkerRush", "LightRush",
+                                          "WorkerRushPlusPlus")]
+    traced = jax.jit(lambda spec, state, bs, player: rush.scripted_policy(
+        spec, None, params8, state, bs, player))
+    constant = [jax.jit(lambda state, bs, player, b=b: b.policy(None, params8, state, bs, player))
+                for b in bots]
+    step = jax.jit(lambda s, a0, a1: game.step(params8, s, a0, a1)[0])
+    state = game.init(params8)
+    # Each bot keeps its own memory as both players: WorkerRush (p0) plays LightRush (p1).
+    mem = {(i, p): b.init_bot_state(params8) for i, b in enumerate(bots) for p in (0, 1)}
+    kinds = set()
+    for _ in range(160):
+        outs = {}
+        for i, b in enumerate(bots):
+            for p in (0, 1):
+                want = traced(b.spec, state, mem[i, p], p)
+                got = constant[i](state, mem[i, p], p)
+                for a, c in zip(jax.tree.leaves(want), jax.tree.leaves(got)):
+                    np.testing.assert_array_equal(np.asarray(a), np.asarray(c), err_msg=b.name)
+                outs[i, p] = got
+                mem[i, p] = got[1]
+        a0, a1 = outs[1, 0][0], outs[2, 1][0]
+        kinds |= set(np.asarray(a0.action_type)[np.asarray(a0.unit) >= 0].tolist())
+        kinds |= set(np.asarray(a1.action_type)[np.asarray(a1.unit) >= 0].tolist())
+        state = step(state, a0, a1)
+    assert {0, 1, 2, 3, 4} <= kinds, kinds  # none, move, harvest, return, produce were listed
