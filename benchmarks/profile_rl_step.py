@@ -1,0 +1,226 @@
+"""Where the time of one batched RL-env step goes: XLA:CPU op times from a `jax.profiler` trace,
+attributed to the jaxrts source line each op was lowered from.
+
+The step is the one `rl_env_throughput.py` times (self-play or against PassiveAI, standard
+encoding, masks bool or packed, a uniformly random valid action per idle unit from
+`masks.random_valid_rows`). The script traces a few warm calls of a `lax.scan` of T steps, reads
+the trace's per-op events (one per executed XLA op, loop iterations included), maps each op to
+its source line through the compiled HLO's op metadata, and prints:
+
+- the ops that cost the most per step, with how often they run per step (a count above 1 is a
+  `while` loop's body: the engine's decode and cycle loops, the sampler's chunks);
+- the time per jaxrts source file and function;
+- each loop body's wall and busy time per step (ops grouped by their executions per step);
+- the wall time per step under the profiler (the profiler itself adds about a third).
+
+    python benchmarks/profile_rl_step.py                    # self-play, 1,024 envs, packed masks
+    python benchmarks/profile_rl_step.py --opponent passive --envs 256 --masks bool
+
+Numbers come from one process on whatever machine runs it; compare runs only on the same
+machine and read them as shares of the step, not as throughput (rl_env_throughput.py is that).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import glob
+import gzip
+import json
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+MAP = "maps/16x16/basesWorkers16x16A.xml"
+_SKIP_FILES = ("<string>", "batching.py", "profile_rl_step.py")
+
+
+def build_step(num_envs: int, opponent: str, mask_form: str, steps: int):
+    """`(run, carry)`: a jitted `lax.scan` of `steps` env steps and its initial carry."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxrts.env import env as env_lib
+    from jaxrts.env import masks as masks_lib
+    from jaxrts.env import sampling
+    from jaxrts.env.batching import vmap_games
+    from jaxrts.env.maps import load_map
+
+    game_params = load_map(REPO / MAP, max_cycles=2000, max_units="economic")
+    config = env_lib.EnvConfig(packed_masks=mask_form == "packed")
+    params = env_lib.make_params(game_params, config)
+    if opponent == "selfplay":
+        env = env_lib.SelfPlayEnv(config)
+        lead = (num_envs, 2)
+    else:
+        from jaxrts.agents import registry
+
+        bot = registry.get_bot("passiveAI")
+        env = env_lib.SingleAgentEnv(config, opponent=bot.policy,
+                                     opponent_init=bot.init_bot_state)
+        lead = (num_envs,)
+
+    def act(bits, obs):
+        return masks_lib.random_valid_rows(None, obs.action_mask, obs.source_mask, bits)
+
+    sample = vmap_games(jax.vmap(act)) if opponent == "selfplay" else vmap_games(act)
+    reset = vmap_games(env.reset, in_axes=(0, None))
+    step = vmap_games(env.step, in_axes=(0, 0, 0, None))
+    cells = game_params.padded_height * game_params.padded_width
+
+    def body(carry, _):
+        states, obs, key = carry
+        key, ka, ks = jax.random.split(key, 3)
+        bits = sampling.hash_bits(jax.random.bits(ka, (), jnp.uint32), lead + (cells,))
+        obs, states, *_ = step(jax.random.split(ks, num_envs), states, sample(bits, obs), params)
+        return (states, obs, key), None
+
+    key = jax.random.PRNGKey(0)
+    obs, states = reset(jax.random.split(key, num_envs), params)
+    run = jax.jit(lambda carry: jax.lax.scan(body, carry, None, length=steps)[0])
+    return run, (states, obs, key)
+
+
+def source_tables(hlo: str):
+    """`(op -> (shape, stack frame id), frame id -> [file:function:line, ...])` from the compiled
+    HLO text (its FileNames / FunctionNames / FileLocations / StackFrames tables)."""
+    files, funcs, locs, frames = {}, {}, {}, {}
+    section = None
+    for line in hlo.splitlines():
+        if line in ("FileNames", "FunctionNames", "FileLocations", "StackFrames"):
+            section = line
+            continue
+        if section is None or not line.strip():
+            continue
+        if line.startswith(("HloModule", "%", "ENTRY", " ")):
+            break
+        if section == "FileNames" and (m := re.match(r'(\d+) "(.*)"', line)):
+            files[int(m[1])] = m[2].split("/")[-1]
+        elif section == "FunctionNames" and (m := re.match(r'(\d+) "(.*)"', line)):
+            funcs[int(m[1])] = m[2]
+        elif section == "FileLocations" and (m := re.match(
+                r"(\d+) \{file_name_id=(\d+) function_name_id=(\d+) line=(\d+)", line)):
+            locs[int(m[1])] = (files[int(m[2])], funcs[int(m[3])], int(m[4]))
+        elif section == "StackFrames" and (m := re.match(
+                r"(\d+) \{file_location_id=(\d+) parent_frame_id=(\d+)", line)):
+            frames[int(m[1])] = (int(m[2]), int(m[3]))
+
+    def stack(frame):
+        out, seen = [], set()
+        while frame in frames and frame not in seen:
+            seen.add(frame)
+            loc, parent = frames[frame]
+            f, fn, ln = locs[loc]
+            if f not in _SKIP_FILES:
+                out.append(f"{f}:{fn}:{ln}")
+            frame = parent
+        return out
+
+    ops = {}
+    for line in hlo.splitlines():
+        if m := re.match(r"\s*(?:ROOT )?%?([\w.\-]+) = (\S+) .*stack_frame_id=(\d+)", line):
+            ops[m[1]] = (m[2], stack(int(m[3])))
+    return ops
+
+
+def op_events(trace_dir: str, ops):
+    """The trace's complete events of XLA ops (names in `ops`), and the calls' wall times."""
+    path = glob.glob(f"{trace_dir}/plugins/profile/*/*.trace.json.gz")[0]
+    events = [e for e in json.load(gzip.open(path))["traceEvents"] if e.get("ph") == "X"]
+    calls = [e["dur"] for e in events
+             if e["name"] == "ThunkExecutor::Execute (wait for completion)"]
+    return [e for e in events if e["name"] in ops], calls
+
+
+def report(events, ops, steps_traced: int, wall_us: float, top: int) -> str:
+    count = collections.Counter(e["name"] for e in events)
+    busy = collections.Counter()
+    for e in events:
+        busy[e["name"]] += e["dur"]
+    per = steps_traced
+    lines = [f"wall per step under the profiler: {wall_us / per / 1e3:.2f} ms; op time summed "
+             f"over both threads: {sum(busy.values()) / per / 1e3:.2f} ms", "",
+             f"top {top} ops (ms per step, executions per step, output shape, source):"]
+    for name, t in busy.most_common(top):
+        shape, where = ops[name]
+        lines.append(f"  {t / per / 1e3:7.3f}  x{count[name] / per:5.1f}  {shape[:32]:32s}  "
+                     + " < ".join(where[:2]))
+    by_func = collections.Counter()
+    for name, t in busy.items():
+        where = ops[name][1]
+        by_func[":".join(where[0].split(":")[:2]) if where else "(no source)"] += t
+    lines += ["", "by innermost jaxrts function (ms per step):"]
+    lines += [f"  {t / per / 1e3:7.3f}  {k}" for k, t in by_func.most_common(25)]
+    # Ops that run the same number of times per step, more than once, are one loop's body.
+    loops = collections.defaultdict(list)
+    for name, c in count.items():
+        if c / per > 1.5:
+            loops[round(c / per, 1)].append(name)
+    events = sorted(events, key=lambda e: e["ts"])
+    lines += ["", "loop bodies (ops executed k times per step):"]
+    for k, names in sorted(loops.items()):
+        if len(names) < 5:
+            continue
+        members = set(names)
+        wall, start, end = 0.0, None, None
+        for e in events:
+            if e["name"] in members:
+                start = e["ts"] if start is None else start
+                end = e["ts"] + e["dur"]
+            elif start is not None and count[e["name"]] / per < 1.5:
+                wall, start = wall + end - start, None
+        if start is not None:
+            wall += end - start
+        where = collections.Counter(":".join(ops[n][1][-1].split(":")[:2]) for n in names
+                                    if ops[n][1])
+        lines.append(f"  x{k:5.1f}: {len(names):3d} ops, wall {wall / per / 1e3:.2f} ms, busy "
+                     f"{sum(busy[n] for n in names) / per / 1e3:.2f} ms per step "
+                     f"(outermost: {where.most_common(1)[0][0] if where else '?'})")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--envs", type=int, default=1024)
+    ap.add_argument("--opponent", choices=("selfplay", "passive"), default="selfplay")
+    ap.add_argument("--masks", choices=("bool", "packed"), default="packed")
+    ap.add_argument("--steps", type=int, default=10, help="env steps per traced call")
+    ap.add_argument("--calls", type=int, default=3, help="traced calls (after warm ones)")
+    ap.add_argument("--advance", type=int, default=100,
+                    help="env steps played before tracing (the loops' trip counts follow the "
+                         "game phase; the throughput benchmark times the steps after its first T)")
+    ap.add_argument("--top", type=int, default=25)
+    a = ap.parse_args(argv)
+    import jax
+
+    run, carry = build_step(a.envs, a.opponent, a.masks, a.steps)
+    for _ in range(max(1, -(-a.advance // a.steps))):  # compile, then play ahead
+        carry = run(carry)
+    jax.block_until_ready(carry)
+    t = time.perf_counter()
+    carry = jax.block_until_ready(run(carry))
+    untraced = (time.perf_counter() - t) / a.steps
+    with tempfile.TemporaryDirectory() as trace_dir:
+        jax.profiler.start_trace(trace_dir)
+        for _ in range(a.calls):
+            carry = jax.block_until_ready(run(carry))
+        jax.profiler.stop_trace()
+        ops = source_tables(run.lower(carry).compile().as_text())
+        events, calls = op_events(trace_dir, ops)
+    print(f"{a.opponent}, {a.envs} envs, {a.masks} masks, standard encoding, {MAP}, after "
+          f"{max(1, -(-a.advance // a.steps)) * a.steps} steps; one warm "
+          f"call without the profiler: {untraced * 1e3:.2f} ms per step "
+          f"({a.envs / untraced:,.0f} steps/s)")
+    print(report(events, ops, a.calls * a.steps, sum(calls), a.top))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
