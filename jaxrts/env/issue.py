@@ -216,7 +216,9 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
         state, seen_first, seen_later, acc_first, acc_later, last = carry
         s = jnp.argmin(jnp.where(key > last, key, _BIG))
         k = key[s]
-        active = k < _BIG  # False once this game has no idle unit left (batched loops)
+        # False once this game has no idle unit left (batched loops): the argmin then falls on
+        # slot 0, whose key may belong to a unit already decoded.
+        active = (k < _BIG) & (k > last)
         phase = k // cells  # index into `player_ids`
         c = k % cells  # the unit's cell
         player = jnp.where(phase == 0, first, player_ids[-1])
