@@ -270,7 +270,7 @@ def test_constant_spec_policies_equal_the_traced_program(params8):
     from jaxrts.agents import rush
 
     bots = [registry.get_bot(n) for n in ("PassiveAI", "WorkerRush", "LightRush",
-                                          "WorkerRushPlusPlus")]
+                                          "WorkerRushPlusPlus", "LightDefense")]
     traced = jax.jit(lambda spec, state, bs, player: rush.scripted_policy(
         spec, None, params8, state, bs, player))
     constant = [jax.jit(lambda state, bs, player, b=b: b.policy(None, params8, state, bs, player))
