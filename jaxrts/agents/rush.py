@@ -226,7 +226,6 @@ def scripted_policy(spec: BotSpec, key, params: GameParams, state: GameState, bs
     if fam == FAMILY_PASSIVE:
         return fill_only_actions(params, state, player, P.unit_rank(state)[1]), bs
     ctx = Ctx(params, state, bs, player)
-    none = Orders.empty(ctx.n)
     if fam is None:  # a traced spec (one program for every bot, e.g. a tournament's vmap)
         w_orders, flag = worker_rush_orders(ctx, spec.melee, spec.plusplus)
         u_orders = unit_rush_orders(ctx, spec.unit_type, spec.melee)
@@ -234,14 +233,12 @@ def scripted_policy(spec: BotSpec, key, params: GameParams, state: GameState, bs
         orders = jax.tree.map(
             lambda a, b, c: jnp.where(fam == FAMILY_WORKER, a,
                                       jnp.where(fam == FAMILY_UNIT, b, c)),
-            w_orders, u_orders, none)
+            w_orders, u_orders, Orders.empty(ctx.n))
         flag = jnp.where(fam == FAMILY_WORKER, flag, bs.flag)
     elif fam == FAMILY_WORKER:
         orders, flag = worker_rush_orders(ctx, spec.melee, spec.plusplus)
-    elif fam == FAMILY_UNIT:
-        orders, flag = unit_rush_orders(ctx, spec.unit_type, spec.melee), bs.flag
     else:
-        orders, flag = none, bs.flag
+        orders, flag = unit_rush_orders(ctx, spec.unit_type, spec.melee), bs.flag
     bs = apply_orders(state, bs, orders, ctx.unit_rank).replace(flag=flag)
     return translate(params, state, bs, player, ctx.unit_rank)
 
