@@ -1,9 +1,9 @@
 """Where the time of one batched RL-env step goes: XLA:CPU op times from a `jax.profiler` trace,
 attributed to the jaxrts source line each op was lowered from.
 
-The step is the one `rl_env_throughput.py` times (self-play or against PassiveAI, standard
-encoding, masks bool or packed, a uniformly random valid action per idle unit from
-`masks.random_valid_rows`). The script traces a few warm calls of a `lax.scan` of T steps, reads
+The step is the one `rl_env_throughput.py` times, built by its `build_rollout` (self-play or
+against PassiveAI, standard encoding, masks bool or packed, a uniformly random valid action per
+idle unit from `masks.random_valid_rows`). The script traces a few warm calls of a `lax.scan` of T steps, reads
 the trace's per-op events (one per executed XLA op, loop iterations included), maps each op to
 its source line through the compiled HLO's op metadata, and prints:
 
@@ -37,54 +37,9 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-MAP = "maps/16x16/basesWorkers16x16A.xml"
-_SKIP_FILES = ("<string>", "batching.py", "profile_rl_step.py")
+from benchmarks.rl_env_throughput import MAP, build_rollout  # noqa: E402
 
-
-def build_step(num_envs: int, opponent: str, mask_form: str, steps: int):
-    """`(run, carry)`: a jitted `lax.scan` of `steps` env steps and its initial carry."""
-    import jax
-    import jax.numpy as jnp
-
-    from jaxrts.env import env as env_lib
-    from jaxrts.env import masks as masks_lib
-    from jaxrts.env import sampling
-    from jaxrts.env.batching import vmap_games
-    from jaxrts.env.maps import load_map
-
-    game_params = load_map(REPO / MAP, max_cycles=2000, max_units="economic")
-    config = env_lib.EnvConfig(packed_masks=mask_form == "packed")
-    params = env_lib.make_params(game_params, config)
-    if opponent == "selfplay":
-        env = env_lib.SelfPlayEnv(config)
-        lead = (num_envs, 2)
-    else:
-        from jaxrts.agents import registry
-
-        bot = registry.get_bot("passiveAI")
-        env = env_lib.SingleAgentEnv(config, opponent=bot.policy,
-                                     opponent_init=bot.init_bot_state)
-        lead = (num_envs,)
-
-    def act(bits, obs):
-        return masks_lib.random_valid_rows(None, obs.action_mask, obs.source_mask, bits)
-
-    sample = vmap_games(jax.vmap(act)) if opponent == "selfplay" else vmap_games(act)
-    reset = vmap_games(env.reset, in_axes=(0, None))
-    step = vmap_games(env.step, in_axes=(0, 0, 0, None))
-    cells = game_params.padded_height * game_params.padded_width
-
-    def body(carry, _):
-        states, obs, key = carry
-        key, ka, ks = jax.random.split(key, 3)
-        bits = sampling.hash_bits(jax.random.bits(ka, (), jnp.uint32), lead + (cells,))
-        obs, states, *_ = step(jax.random.split(ks, num_envs), states, sample(bits, obs), params)
-        return (states, obs, key), None
-
-    key = jax.random.PRNGKey(0)
-    obs, states = reset(jax.random.split(key, num_envs), params)
-    run = jax.jit(lambda carry: jax.lax.scan(body, carry, None, length=steps)[0])
-    return run, (states, obs, key)
+_SKIP_FILES = ("<string>", "batching.py", "profile_rl_step.py", "rl_env_throughput.py")
 
 
 def source_tables(hlo: str):
@@ -200,7 +155,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     import jax
 
-    run, carry = build_step(a.envs, a.opponent, a.masks, a.steps)
+    rollout, carry, _, _ = build_rollout(a.envs, a.opponent, "standard", a.steps, seed=0,
+                                         mask_form=a.masks)
+    run = jax.jit(lambda carry: rollout(*carry)[:3])
     for _ in range(max(1, -(-a.advance // a.steps))):  # compile, then play ahead
         carry = run(carry)
     jax.block_until_ready(carry)

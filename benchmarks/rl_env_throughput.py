@@ -138,8 +138,12 @@ def run_subprocess(argv, timeout, log):
     return records
 
 
-def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats: int,
-               seed: int, capacity: str = "economic", mask_form: str = "bool") -> dict:
+def build_rollout(num_envs: int, opponent: str, encoding: str, steps: int, seed: int,
+                  capacity: str = "economic", mask_form: str = "bool"):
+    """The measured program: `(run, (states, obs, key), game_params, config)` with
+    `run(states, obs, key) -> (states, obs, key, episodes ended, slot overflows)` a `lax.scan` of
+    `steps` env steps of `num_envs` games, each acting player's rows drawn by
+    `masks.random_valid_rows` from its observation's masks (also used by profile_rl_step.py)."""
     import jax
     import jax.numpy as jnp
 
@@ -149,7 +153,7 @@ def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats:
     from jaxrts.env.batching import vmap_games
     from jaxrts.env.maps import load_map
 
-    game_params = load_map(MAP, max_cycles=MAX_STEPS,
+    game_params = load_map(REPO / MAP, max_cycles=MAX_STEPS,
                            max_units=None if capacity == "cells" else capacity)
     config = env_lib.EnvConfig(encoding=encoding, packed_masks=mask_form == "packed")
     params = env_lib.make_params(game_params, config)
@@ -192,6 +196,15 @@ def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats:
 
     key = jax.random.PRNGKey(seed)
     obs, states = reset(jax.random.split(key, num_envs), params)
+    return run, (states, obs, key), game_params, config
+
+
+def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats: int,
+               seed: int, capacity: str = "economic", mask_form: str = "bool") -> dict:
+    import jax
+
+    run, (states, obs, key), game_params, config = build_rollout(
+        num_envs, opponent, encoding, steps, seed, capacity, mask_form)
     jitted = jax.jit(run, donate_argnums=(0, 1))
     t = time.perf_counter()
     compiled = jitted.lower(states, obs, key).compile()
