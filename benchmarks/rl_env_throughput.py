@@ -18,6 +18,13 @@ jaxrts' standard 29 / extended 73) and masks are produced.
   observations in shared buffers: `getMasks(0)`, rows sampled into the action buffer, `gameStep`).
   Self-play (2 gym envs per game) and bot envs against PassiveAI.
 
+Each JAX configuration runs on 1 device and on 2 (`--devices`): on a CPU a JAX process sees one
+device whose ops XLA splits over the cores, but the engine's sequential loops (decode, cycle,
+sampler chunks) run small ops on one core at a time; with one host device per core
+(`XLA_FLAGS=--xla_force_host_platform_device_count=2`) the games are split between two
+programs that run side by side (`jax.shard_map`, each device's share of the games running the
+single-device program). The Java clients run as gym-microrts runs them (Java threads = 0).
+
 One "step" is one game advanced one cycle. Ratios are against the best Java client measured in
 the same run on the same opponent kind.
 
@@ -116,12 +123,13 @@ class JavaRLEnv(JavaEnv):
 
 # --------------------------------------------------------------------------------------------
 
-def run_subprocess(argv, timeout, log):
-    """Run this script as a worker in a fresh process; returns the JSON records it printed
-    (lines starting '@@'), plus an error record if it failed or timed out."""
+def run_subprocess(argv, timeout, log, devices: int = 1):
+    """Run this script as a worker in a fresh process (with `devices` host devices); returns the
+    JSON records it printed (lines starting '@@'), plus an error record if it failed or timed
+    out."""
     import subprocess
 
-    env = dict(os.environ)
+    env = jax_device_env(devices)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     try:
         proc = subprocess.run([sys.executable, str(Path(__file__).resolve())] + argv, cwd=REPO,
@@ -139,11 +147,16 @@ def run_subprocess(argv, timeout, log):
 
 
 def build_rollout(num_envs: int, opponent: str, encoding: str, steps: int, seed: int,
-                  capacity: str = "economic", mask_form: str = "bool"):
+                  capacity: str = "economic", mask_form: str = "bool", devices: int = 1):
     """The measured program: `(run, (states, obs, key), game_params, config)` with
     `run(states, obs, key) -> (states, obs, key, episodes ended, slot overflows)` a `lax.scan` of
     `steps` env steps of `num_envs` games, each acting player's rows drawn by
-    `masks.random_valid_rows` from its observation's masks (also used by profile_rl_step.py)."""
+    `masks.random_valid_rows` from its observation's masks (also used by profile_rl_step.py).
+
+    `devices > 1`: the games are split evenly over the first `devices` local devices with
+    `jax.shard_map`, each running the same scan on its share (on a CPU, one host device per
+    core: `XLA_FLAGS=--xla_force_host_platform_device_count=N`, see `jax_device_env`); `key`
+    then holds one key per device."""
     import jax
     import jax.numpy as jnp
 
@@ -181,11 +194,12 @@ def build_rollout(num_envs: int, opponent: str, encoding: str, steps: int, seed:
         def body(carry, _):
             states, obs, key, ends, overflow = carry
             key, ka, ks = jax.random.split(key, 3)
-            lead = (num_envs, 2) if opponent == "selfplay" else (num_envs,)
+            n = obs.source_mask.shape[0]  # this shard's games (all of them on one device)
+            lead = (n, 2) if opponent == "selfplay" else (n,)
             cells = obs.source_mask.shape[-1]
             bits = sampling.hash_bits(jax.random.bits(ka, (), jnp.uint32), lead + (cells,))
             rows = sample(bits, obs)
-            obs, states, _, term, trunc, info = step(jax.random.split(ks, num_envs), states,
+            obs, states, _, term, trunc, info = step(jax.random.split(ks, n), states,
                                                      rows, params)
             overflow = overflow + jnp.sum(info["step_info"].slot_overflow)
             return (states, obs, key, ends + jnp.sum(term | trunc), overflow), None
@@ -196,15 +210,52 @@ def build_rollout(num_envs: int, opponent: str, encoding: str, steps: int, seed:
 
     key = jax.random.PRNGKey(seed)
     obs, states = reset(jax.random.split(key, num_envs), params)
-    return run, (states, obs, key), game_params, config
+    if devices == 1:
+        return run, (states, obs, key), game_params, config
+    sharded, put = _over_devices(run, devices)
+    return sharded, put((states, obs, jax.random.split(key, devices))), game_params, config
+
+
+def jax_device_env(devices: int) -> dict:
+    """Environment variables for a JAX process with `devices` host (CPU) devices."""
+    env = dict(os.environ)
+    if devices > 1:
+        flag = f"--xla_force_host_platform_device_count={devices}"
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + flag).strip()
+    return env
+
+
+def _over_devices(run, devices: int):
+    """`(run over devices, put)`: `run` on `devices` shards of the games (leading axis of the
+    states and observations), one key per shard, the episode and overflow counts summed over
+    the shards; `put` places a `(states, obs, keys)` carry's shards on their devices."""
+    import jax
+    from jax.sharding import NamedSharding
+    from jax.sharding import PartitionSpec as P
+
+    if jax.local_device_count() < devices:
+        raise ValueError(f"devices={devices} but JAX sees {jax.local_device_count()} local "
+                         f"device(s); on a CPU start the process with "
+                         f"XLA_FLAGS=--xla_force_host_platform_device_count={devices}")
+    mesh = jax.make_mesh((devices,), ("dev",), devices=jax.local_devices()[:devices])
+
+    def shard(states, obs, keys):
+        states, obs, key, ends, overflow = run(states, obs, keys[0])
+        return states, obs, key[None], jax.lax.psum(ends, "dev"), jax.lax.psum(overflow, "dev")
+
+    # check_vma=False: the engine's batch_max reduces over the inner vmap axis only.
+    sharded = jax.shard_map(shard, mesh=mesh, in_specs=(P("dev"), P("dev"), P("dev")), check_vma=False,
+                            out_specs=(P("dev"), P("dev"), P("dev"), P(), P()))
+    return sharded, lambda carry: jax.device_put(carry, NamedSharding(mesh, P("dev")))
 
 
 def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats: int,
-               seed: int, capacity: str = "economic", mask_form: str = "bool") -> dict:
+               seed: int, capacity: str = "economic", mask_form: str = "bool",
+               devices: int = 1) -> dict:
     import jax
 
     run, (states, obs, key), game_params, config = build_rollout(
-        num_envs, opponent, encoding, steps, seed, capacity, mask_form)
+        num_envs, opponent, encoding, steps, seed, capacity, mask_form, devices)
     jitted = jax.jit(run, donate_argnums=(0, 1))
     t = time.perf_counter()
     compiled = jitted.lower(states, obs, key).compile()
@@ -222,6 +273,7 @@ def jax_worker(num_envs: int, opponent: str, encoding: str, steps: int, repeats:
     best = min(times)
     return {"side": "jax", "num_envs": num_envs, "opponent": opponent, "encoding": encoding,
             "channels": config.num_channels, "masks": mask_form, "steps": steps,
+            "devices": devices,
             "compile_s": compile_s,
             "capacity": capacity, "slots": game_params.num_slots,
             "episodes_ended": total_ends, "slot_overflow": total_overflow,
@@ -277,31 +329,35 @@ def write_report(path: Path, header: dict, jax_recs, java_recs) -> str:
     for r in java_recs:
         if "steps_per_s" in r:
             best_java[r["opponent"]] = max(best_java.get(r["opponent"], 0), r["steps_per_s"])
-    lines += ["| engine | client / encoding | opponent | num_envs | steps/s | vs best Java |",
-              "|---|---|---|---:|---:|---:|"]
+    lines += ["| engine | client / encoding | opponent | num_envs | devices | steps/s "
+              "| vs best Java |",
+              "|---|---|---|---:|---:|---:|---:|"]
     for r in java_recs:
         rate = r.get("steps_per_s")
-        lines.append(f"| Java | {r['client']} | {r['opponent']} | {r['num_envs']} | "
+        lines.append(f"| Java | {r['client']} | {r['opponent']} | {r['num_envs']} | 1 JVM | "
                      + (f"{rate:,.0f} | {rate / best_java[r['opponent']]:.2f}x |" if rate
                         else f"error: {r.get('error', '?')[:60]} | |"))
+    # The extended encoding and packed masks are compared with standard + bool masks on the same
+    # opponent, batch and device count.
     std = {}
     for r in jax_recs:
         if "steps_per_s" in r and r["encoding"] == "standard" and r["masks"] == "bool":
-            std[(r["opponent"], r["num_envs"])] = r["steps_per_s"]
+            std[(r["opponent"], r["num_envs"], r.get("devices", 1))] = r["steps_per_s"]
     for r in jax_recs:
         rate = r.get("steps_per_s")
         if not rate:
             lines.append(f"| jaxrts | {r.get('encoding')} | {r.get('opponent')} | "
-                         f"{r.get('num_envs')} | error: {str(r.get('error'))[:60]} | |")
+                         f"{r.get('num_envs')} | {r.get('devices', '')} | "
+                         f"error: {str(r.get('error'))[:60]} | |")
             continue
         ratio = rate / best_java[r["opponent"]] if r["opponent"] in best_java else float("nan")
         extra = ""
-        if ((r["encoding"], r["masks"]) != ("standard", "bool")
-                and (r["opponent"], r["num_envs"]) in std):
-            extra = f" ({rate / std[(r['opponent'], r['num_envs'])]:.2f}x standard, bool masks)"
+        base = (r["opponent"], r["num_envs"], r.get("devices", 1))
+        if (r["encoding"], r["masks"]) != ("standard", "bool") and base in std:
+            extra = f" ({rate / std[base]:.2f}x standard, bool masks)"
         lines.append(f"| jaxrts | {r['encoding']} ({r['channels']} ch), {r['masks']} masks{extra} | "
-                     f"{r['opponent']} | "
-                     f"{r['num_envs']} | {rate:,.0f} | {ratio:.1f}x |")
+                     f"{r['opponent']} | {r['num_envs']} | {r.get('devices', 1)} | {rate:,.0f} | "
+                     f"{ratio:.1f}x |")
     caps = sorted({(r.get("capacity"), r.get("slots")) for r in jax_recs if "steps_per_s" in r})
     overflow = sum(r.get("slot_overflow", 0) for r in jax_recs if "steps_per_s" in r)
     lines += ["", "JAX slot table: " + ", ".join(f"{c} ({n} slots)" for c, n in caps)
@@ -323,6 +379,9 @@ def main(argv=None) -> int:
     ap.add_argument("--mask-forms", default="bool,packed",
                     help="Observation.action_mask forms: bool (78 per cell) and/or packed "
                          "(EnvConfig.packed_masks: 3 uint32 per cell)")
+    ap.add_argument("--devices", default="1,2",
+                    help="JAX device counts to run each configuration with (host devices on a "
+                         "CPU: the games split evenly over them, see build_rollout)")
     ap.add_argument("--steps", type=int, default=0, help="JAX steps per call (default: by size)")
     ap.add_argument("--java-steps", type=int, default=400)
     ap.add_argument("--repeats", type=int, default=3)
@@ -345,11 +404,11 @@ def main(argv=None) -> int:
         else:
             emit(jax_worker(spec["num_envs"], spec["opponent"], spec["encoding"], spec["steps"],
                             spec["repeats"], a.seed, spec.get("capacity", "economic"),
-                            spec.get("masks", "bool")))
+                            spec.get("masks", "bool"), spec.get("devices", 1)))
         return 0
 
     if a.quick:
-        a.jax_envs, a.java_envs, a.java_steps, a.repeats = "64", "16", 100, 2
+        a.jax_envs, a.java_envs, a.java_steps, a.repeats, a.devices = "64", "16", 100, 2, "1"
     jax_envs = [int(x) for x in a.jax_envs.split(",") if x]
     java_envs = [int(x) for x in a.java_envs.split(",") if x]
     header = {"cpu": cpu_model(), "cores": os.cpu_count(), "load": os.getloadavg(),
@@ -365,11 +424,15 @@ def main(argv=None) -> int:
             ext_envs = [int(x) for x in a.extended_envs.split(",") if x] or jax_envs
             for form in a.mask_forms.split(","):
                 for n in (jax_envs if encoding == "standard" else ext_envs):
-                    steps = a.steps or max(8, min(256, 16384 // n))
-                    jax_recs += run_subprocess(["--worker", json.dumps({
-                        "side": "jax", "num_envs": n, "opponent": opponent, "encoding": encoding,
-                        "masks": form, "steps": steps, "repeats": a.repeats,
-                        "capacity": a.capacity})], 1800, log)
+                    for d in [int(x) for x in a.devices.split(",") if x]:
+                        if n % d:
+                            continue
+                        steps = a.steps or max(8, min(256, 16384 // n))
+                        jax_recs += run_subprocess(["--worker", json.dumps({
+                            "side": "jax", "num_envs": n, "opponent": opponent,
+                            "encoding": encoding, "masks": form, "steps": steps,
+                            "repeats": a.repeats, "capacity": a.capacity, "devices": d})],
+                            1800, log, devices=d)
     out = Path(a.out_md) if a.out_md else Path("/tmp/rl_env_throughput.md")
     print(write_report(out, header, [r for r in jax_recs if r.get("side") == "jax" or "error" in r],
                        [r for r in java_recs if r.get("side") == "java"]))
