@@ -197,9 +197,18 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
     free = state.alive & ~state.busy
     idle = [free & (owner == p) for p in player_ids]
     # One key orders every unit to decode: the i-th player's units come after the earlier ones'.
-    key = jnp.full((n,), _BIG, jnp.int32)
+    # The loop finds the next unit with one plain `min` over `key << slot_bits | slot` (the
+    # key and its slot in one int32; a variadic argmin reduce costs about twice as much on
+    # XLA:CPU); `done` (past every key) marks the slots with nothing to decode.
+    slot_bits = max(1, (n - 1).bit_length())
+    done = ((len(player_ids) * cells) << slot_bits) | ((1 << slot_bits) - 1)
+    if done >= _BIG:
+        raise ValueError(f"map too large for the decode order: {len(player_ids)} x {cells} "
+                         f"cells x {n} slots does not fit an int32")
+    order = jnp.full((n,), done, jnp.int32)
+    slot_ids = jnp.arange(n, dtype=jnp.int32)
     for i, mask in enumerate(idle):
-        key = jnp.where(mask, cell + i * cells, key)
+        order = jnp.where(mask, ((cell + i * cells) << slot_bits) | slot_ids, order)
     first = player_ids[0]
     pending, pending_cost = pending_reservations(params, state)
     resources = state.player_resources
@@ -214,11 +223,10 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
 
     def body(carry):
         state, seen_first, seen_later, acc_first, acc_later, last = carry
-        s = jnp.argmin(jnp.where(key > last, key, _BIG))
-        k = key[s]
-        # False once this game has no idle unit left (batched loops): the argmin then falls on
-        # slot 0, whose key may belong to a unit already decoded.
-        active = (k < _BIG) & (k > last)
+        nxt = jnp.min(jnp.where(order > last, order, done))
+        s = nxt & ((1 << slot_bits) - 1)
+        k = nxt >> slot_bits
+        active = nxt < done  # False once this game has no idle unit left (batched loops)
         phase = k // cells  # index into `player_ids`
         c = k % cells  # the unit's cell
         player = jnp.where(phase == 0, first, player_ids[-1])
@@ -245,7 +253,7 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
         added = jnp.where(ok, cost, 0)
         acc_first = acc_first + jnp.where(phase == 0, added, 0)
         acc_later = acc_later + jnp.where(phase == 0, jnp.where(legal, added, 0), added)
-        return state, seen_first, seen_later, acc_first, acc_later, jnp.where(active, k, last)
+        return state, seen_first, seen_later, acc_first, acc_later, nxt
 
     count = batch_max(sum(jnp.sum(mask) for mask in idle))
     state = jax.lax.fori_loop(
