@@ -69,8 +69,10 @@ def _execute(params: GameParams, state: GameState, s, spawnable, active):
     # it, whose owner may still have a ready action); the cost is paid now and may go negative.
     produce = t == PRODUCE
     ptype = jnp.clip(state.action_produce_type[s].astype(jnp.int32), 0, utt.cost.shape[0] - 1)
-    new = jnp.argmax(spawnable)
-    overflow = produce & ~spawnable[new]  # only possible with a reduced `max_units`
+    # The first free slot, by a plain min (an argmax is a variadic reduce, about twice the cost).
+    first_free = jnp.min(jnp.where(spawnable, jnp.arange(n, dtype=jnp.int32), n))
+    new = jnp.minimum(first_free, n - 1)
+    overflow = produce & (first_free == n)  # only possible with a reduced `max_units`
     produce = produce & ~overflow
     new_idx = jnp.where(produce, new, n)
 
