@@ -52,11 +52,20 @@ _BIG = jnp.iinfo(jnp.int32).max
 
 
 def _shift(grid, dy: int, dx: int, fill):
-    """`out[y, x] = grid[y+dy, x+dx]`, `fill` outside the array."""
+    """`out[y, x] = grid[y+dy, x+dx]`, `fill` outside the array. Written as a slice
+    concatenated with a fill strip, which fuses into its consumer; a pad shared by several
+    shifts is written out in full first."""
     h, w = grid.shape
-    p = _R
-    padded = jnp.pad(grid, p, constant_values=fill)
-    return padded[p + dy:p + dy + h, p + dx:p + dx + w]
+    out = grid
+    if dy:
+        strip = jnp.full((min(abs(dy), h), w), fill, grid.dtype)
+        out = (jnp.concatenate([out[dy:], strip], 0) if dy > 0
+               else jnp.concatenate([strip, out[:h + dy]], 0))
+    if dx:
+        strip = jnp.full((h, min(abs(dx), w)), fill, grid.dtype)
+        out = (jnp.concatenate([out[:, dx:], strip], 1) if dx > 0
+               else jnp.concatenate([strip, out[:, :w + dx]], 1))
+    return out
 
 
 # The mask is built bit-packed: XLA:CPU writes a `(cells, 78)` array assembled from 78 separate
