@@ -187,8 +187,9 @@ def build_rollout(num_envs: int, opponent: str, encoding: str, steps: int, seed:
     reset = vmap_games(env.reset, in_axes=(0, None))
     step = vmap_games(env.step, in_axes=(0, 0, 0, None))
     # The sampler's loop over source-cell chunks takes the batch's largest trip count through
-    # `vmap_games`' named axis (a plain vmap would select its carry per iteration).
-    sample = vmap_games(jax.vmap(act)) if opponent == "selfplay" else vmap_games(act)
+    # `vmap_games`' named axis (a plain vmap would select its carry per iteration); it takes
+    # both seats of a self-play observation at once.
+    sample = vmap_games(act)
 
     def run(states, obs, key):
         def body(carry, _):

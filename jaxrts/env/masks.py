@@ -22,6 +22,8 @@ idle own unit stands here). Cells without an idle own unit, padding included, ar
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
@@ -433,9 +435,28 @@ def random_valid_rows(key, cell_mask, source, bits=None):
     found through a bitboard of `source` (the r-th one by popcounts, elementwise) and handled
     `SAMPLE_CHUNK` at a time, each chunk gathering its cells' mask rows and bits and scattering
     the drawn rows to their cells. The trip count is the batch's largest under `vmap_games`.
-    The rows are those of sampling every cell with the same bits."""
+    The rows are those of sampling every cell with the same bits.
+
+    Leading axes (e.g. both seats of a self-play observation: `source` `(2, Hp*Wp)`) are
+    sampled as one set of cells, in chunks of `SAMPLE_CHUNK` per leading entry: the rows a vmap
+    over them gives with the same bits (without `bits`, entry i draws from the i-th key of
+    `jax.random.split(key, n)` over the n flattened entries), without a loop carry per entry."""
+    lead = source.shape[:-1]
+    if lead:
+        n = math.prod(lead)
+        if bits is None:
+            bits = jax.vmap(lambda kk: jax.random.bits(kk, source.shape[-1:], _U))(
+                jax.random.split(key, n))
+        rows = _random_valid_rows_flat(cell_mask.reshape((-1,) + cell_mask.shape[-1:]),
+                                       source.reshape(-1), bits.reshape(-1), SAMPLE_CHUNK * n)
+        return rows.reshape(lead + source.shape[-1:] + rows.shape[-1:])
+    if bits is None:
+        bits = jax.random.bits(key, source.shape, _U)
+    return _random_valid_rows_flat(cell_mask, source, bits, SAMPLE_CHUNK)
+
+
+def _random_valid_rows_flat(cell_mask, source, bits, k: int):
     cells = source.shape[-1]
-    k = SAMPLE_CHUNK
     nwords = -(-cells // 32)
     src = jnp.pad(source.astype(_U), (0, nwords * 32 - cells)).reshape(nwords, 32)
     lane = jnp.arange(32, dtype=_U)
@@ -445,8 +466,6 @@ def random_valid_rows(key, cell_mask, source, bits=None):
     excl = incl - pc
     total = incl[-1]
     packed_in = is_packed(cell_mask)
-    if bits is None:
-        bits = jax.random.bits(key, (cells,), _U)
     trips = (batch_max(total) + k - 1) // k
 
     def body(j, packed):

@@ -493,6 +493,28 @@ def test_random_valid_rows_valid_and_uniform():
             assert chi2 < 3 * len(allowed) + 30, (c, k, counts)
 
 
+def test_random_valid_rows_with_leading_axes_equal_the_vmap_over_them():
+    """Both seats sampled at once (leading axis 2, chunks per seat) give the rows of a vmap over
+    the seats with the same bits, also when a seat has more idle units than one chunk, and with
+    packed masks; without bits, seat i draws from the i-th split key."""
+    rng = np.random.default_rng(3)
+    cells = 64
+    source = rng.random((2, cells)) < np.array([[0.9], [0.2]])  # seat 0: several chunks
+    mask = (rng.random((2, cells, 78)) < 0.3) & source[..., None]
+    assert source[0].sum() > M.SAMPLE_CHUNK
+    bits = jnp.asarray(rng.integers(0, 2 ** 32, (2, cells), dtype=np.uint32))
+    for form in (jnp.asarray(mask), M.pack_mask(jnp.asarray(mask))):
+        both = M.random_valid_rows(None, form, jnp.asarray(source), bits)
+        each = jax.vmap(lambda m, s, b: M.random_valid_rows(None, m, s, b))(
+            form, jnp.asarray(source), bits)
+        assert both.shape == (2, cells, 7) and (np.asarray(both) == np.asarray(each)).all()
+    key = jax.random.PRNGKey(5)
+    keyed = M.random_valid_rows(key, jnp.asarray(mask), jnp.asarray(source))
+    split = jax.vmap(M.random_valid_rows)(jax.random.split(key, 2), jnp.asarray(mask),
+                                         jnp.asarray(source))
+    assert (np.asarray(keyed) == np.asarray(split)).all()
+
+
 def test_masks_padded_equal_unpadded_and_batched():
     """A map padded into a larger grid has the same masks on the true board and zeros on the
     padding; a batch of maps of one padded size (vmap) gives each map's own masks."""
