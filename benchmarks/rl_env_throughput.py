@@ -335,7 +335,8 @@ def write_report(path: Path, header: dict, jax_recs, java_recs) -> str:
               "|---|---|---|---:|---:|---:|---:|"]
     for r in java_recs:
         rate = r.get("steps_per_s")
-        lines.append(f"| Java | {r['client']} | {r['opponent']} | {r['num_envs']} | 1 JVM | "
+        lines.append(f"| Java (pass {r.get('pass', 1)}) | {r['client']} | {r['opponent']} | "
+                     f"{r['num_envs']} | 1 JVM | "
                      + (f"{rate:,.0f} | {rate / best_java[r['opponent']]:.2f}x |" if rate
                         else f"error: {r.get('error', '?')[:60]} | |"))
     # The extended encoding and packed masks are compared with standard + bool masks on the same
@@ -416,9 +417,9 @@ def main(argv=None) -> int:
               "git": git_rev(), "java": java_version(),
               "command": "python benchmarks/rl_env_throughput.py " + " ".join(argv or sys.argv[1:])}
     log = lambda r: print(json.dumps(r), file=sys.stderr, flush=True)
-    java_recs = run_subprocess(["--worker", json.dumps({"side": "java", "envs": java_envs,
-                                                        "steps": a.java_steps, "warmup": 50})],
-                               1800, log)
+    java_spec = ["--worker", json.dumps({"side": "java", "envs": java_envs,
+                                         "steps": a.java_steps, "warmup": 50})]
+    java_recs = run_subprocess(java_spec, 1800, log)
     jax_recs = []
     for opponent in a.opponents.split(","):
         for encoding in a.encodings.split(","):
@@ -434,6 +435,11 @@ def main(argv=None) -> int:
                             "encoding": encoding, "masks": form, "steps": steps,
                             "repeats": a.repeats, "capacity": a.capacity, "devices": d})],
                             1800, log, devices=d)
+    # The Java clients again after the JAX runs: the VM's speed drifts over minutes, and the
+    # ratios are taken against the best Java rate of either pass.
+    for rec in run_subprocess(java_spec, 1800, log):
+        rec["pass"] = 2
+        java_recs.append(rec)
     out = Path(a.out_md) if a.out_md else Path("/tmp/rl_env_throughput.md")
     print(write_report(out, header, [r for r in jax_recs if r.get("side") == "jax" or "error" in r],
                        [r for r in java_recs if r.get("side") == "java"]))
