@@ -245,8 +245,8 @@ def _over_devices(run, devices: int):
         return states, obs, key[None], jax.lax.psum(ends, "dev"), jax.lax.psum(overflow, "dev")
 
     # check_vma=False: the engine's batch_max reduces over the inner vmap axis only.
-    sharded = jax.shard_map(shard, mesh=mesh, in_specs=(P("dev"), P("dev"), P("dev")), check_vma=False,
-                            out_specs=(P("dev"), P("dev"), P("dev"), P(), P()))
+    sharded = jax.shard_map(shard, mesh=mesh, in_specs=(P("dev"), P("dev"), P("dev")),
+                            out_specs=(P("dev"), P("dev"), P("dev"), P(), P()), check_vma=False)
     return sharded, lambda carry: jax.device_put(carry, NamedSharding(mesh, P("dev")))
 
 

@@ -456,6 +456,7 @@ def random_valid_rows(key, cell_mask, source, bits=None):
 
 
 def _random_valid_rows_flat(cell_mask, source, bits, k: int):
+    """`random_valid_rows` of one flat set of cells, `k` source cells per loop trip."""
     cells = source.shape[-1]
     nwords = -(-cells // 32)
     src = jnp.pad(source.astype(_U), (0, nwords * 32 - cells)).reshape(nwords, 32)
