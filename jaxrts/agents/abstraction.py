@@ -276,17 +276,14 @@ def translate(params: GameParams, state: GameState, bs: BotState, player, urank=
     return actions, bs
 
 
-def fill_only_actions(params: GameParams, state: GameState, player, order) -> ActionList:
+def fill_only_actions(params: GameParams, state: GameState, player) -> ActionList:
     """`translate`'s list when the table is empty (PassiveAI's, which never gets an entry): NONE(10)
-    for every free own unit in unit order (`order`: the slots in unit order, from
-    `primitives.unit_rank`). The same list without translating a table of nothing: no
-    per-slot paths, no sorts beyond the unit order."""
+    for every free own unit in unit order. The same list without translating a table of
+    nothing: no per-slot paths, and no sort (`primitives.listed_in_key_order`)."""
     n = params.num_slots
     player = jnp.asarray(player, jnp.int32)
     fill = state.alive & (state.owner.astype(jnp.int32) == player) & ~state.busy
-    fill_in_order = fill[order]
-    dest = jnp.where(fill_in_order, jnp.cumsum(fill_in_order.astype(jnp.int32)) - 1, n)
-    unit = jnp.full((n,), -1, jnp.int32).at[dest].set(order.astype(jnp.int32), mode="drop")
+    unit = P.listed_in_key_order(state.creation_key, fill)
     zeros = jnp.zeros((n,), jnp.int32)
     return ActionList(unit=unit, action_type=jnp.full((n,), NONE, jnp.int32), direction=zeros,
                       produce_type=zeros, target_x=zeros, target_y=zeros,

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 
 from jaxrts.env import issue as issue_lib
 from jaxrts.env import rules
-from jaxrts.env.batching import batch_any
+from jaxrts.env.batching import batch_any, batch_max
 from jaxrts.env.state import DIR_DX, DIR_DY, MOVE, PRODUCE, GameParams, GameState
 from jaxrts.env.units import RESOURCE
 
@@ -59,6 +59,41 @@ def argsort_valid(key, valid):
         return jnp.argsort(jnp.where(valid, key, BIG), axis=-1, stable=True).astype(jnp.int32)
 
     return jax.lax.cond(fits, packed, general, None)
+
+
+def listed_in_key_order(key, valid):
+    """The `valid` slots by `key` ascending (ties by slot index) at the front, -1 after them:
+    `where(arange(n) < count, argsort_valid(key, valid), -1)`.
+
+    Why not `argsort_valid`: a bot's list usually names a few of the n slots (PassiveAI's free
+    units), and a sort of all n per game costs more than the rest of its step. So the slots are
+    taken one per iteration, by a plain `min` over the packed key `rel * n + index` (as in
+    `argsort_valid`), to the batch's largest count; where the packed key does not fit, the
+    sort is the exact fallback (a real `cond`: the predicate is batch-wide)."""
+    n = key.shape[-1]
+    lim = BIG // n - 1
+    base = jnp.min(jnp.where(valid, key, BIG), axis=-1, keepdims=True)
+    rel = jnp.where(valid, key - base, 0)
+    fits = ~batch_any(jnp.any(valid & (rel >= lim)))
+    idx = jnp.arange(n, dtype=jnp.int32)
+    count = jnp.sum(valid, dtype=jnp.int32)
+
+    def extract(_):
+        def body(i, carry):
+            packed, out = carry
+            k = jnp.min(packed)
+            s = k % n
+            out = out.at[i].set(jnp.where(k < BIG, s, -1))
+            return packed.at[s].set(BIG), out
+
+        packed = jnp.where(valid, rel * n + idx, BIG)
+        return jax.lax.fori_loop(0, batch_max(count), body,
+                                 (packed, jnp.full((n,), -1, jnp.int32)))[1]
+
+    def general(_):
+        return jnp.where(idx < count, argsort_valid(key, valid), -1)
+
+    return jax.lax.cond(fits, extract, general, None)
 
 
 def positions(order):

@@ -224,7 +224,7 @@ def scripted_policy(spec: BotSpec, key, params: GameParams, state: GameState, bs
     del key
     fam = _static_family(spec)
     if fam == FAMILY_PASSIVE:
-        return fill_only_actions(params, state, player, P.unit_rank(state)[1]), bs
+        return fill_only_actions(params, state, player), bs
     ctx = Ctx(params, state, bs, player)
     if fam is None:  # a traced spec (one program for every bot, e.g. a tournament's vmap)
         w_orders, flag = worker_rush_orders(ctx, spec.melee, spec.plusplus)

@@ -306,9 +306,7 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
               target_x=action.target_x.astype(jnp.int32),
               target_y=action.target_y.astype(jnp.int32),
               duration=action.duration.astype(jnp.int32))
-    ut = state.unit_type[safe_unit].astype(jnp.int32)
-    legal = rules.is_legal(params, state, safe_unit, act)
-    validated = rules.select_act(legal, act, rules.none_act(rules.eta(params, ut, act), act))
+    pre_issue = state
     resources = state.player_resources
     time = state.time
 
@@ -317,7 +315,12 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
         s = safe_unit[i]
         present = ((unit[i] >= 0) & state.alive[s] & (state.owner[s] == player)
                    & ~state.busy[s])
-        ua = jax.tree.map(lambda a: a[i], validated)
+        # Validated here, one entry per iteration, rather than the whole list up front: a bot's
+        # list is mostly unused capacity, and the loop only runs to its last used entry.
+        asked = jax.tree.map(lambda a: a[i], act)
+        legal = rules.is_legal(params, pre_issue, s, asked)
+        ut = pre_issue.unit_type[s].astype(jnp.int32)
+        ua = rules.select_act(legal, asked, rules.none_act(rules.eta(params, ut, asked), asked))
         ux = state.x[s].astype(jnp.int32)
         uy = state.y[s].astype(jnp.int32)
         ru_pos = rules.reserved_position(params, ux, uy, ua)
@@ -331,7 +334,7 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
         pos_clash = (ru_pos >= 0) & (e_pos == ru_pos)
         cost_clash = ~cost_consistent(e_cost, ru_cost[None, :], resources)
         conflict = present & state.busy & (pos_clash | cost_clash)
-        cur = rules.eta(params, ut[i], ua)
+        cur = rules.eta(params, ut, ua)
 
         # Walk the conflicting assignments in insertion order (usually none).
         def walk(c):
@@ -361,8 +364,7 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
         trace = _record(trace, s, traced, n, present)
         trace = trace.replace(
             cancelled=cancelled.at[jnp.where(present & replaced, s, n)].set(True, mode="drop"),
-            invalid=trace.invalid.at[jnp.where(present & ~legal[i], s, n)].set(True,
-                                                                              mode="drop"))
+            invalid=trace.invalid.at[jnp.where(present & ~legal, s, n)].set(True, mode="drop"))
         state = state.replace(next_seq=state.next_seq + present.astype(jnp.int32))
         return state, trace
 

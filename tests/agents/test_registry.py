@@ -13,6 +13,7 @@ import pytest
 from jaxrts.agents import abstraction, primitives, registry, runner
 from jaxrts.agents.abstraction import AA_ATTACK, AA_TRAIN, Orders, apply_orders, init_bot_state
 from jaxrts.env import game
+from jaxrts.env.batching import vmap_games
 from jaxrts.env.maps import load_map
 from jaxrts.env.state import ActionList
 
@@ -205,6 +206,30 @@ def test_argsort_valid_is_a_stable_masked_argsort():
                                                       jnp.asarray(valid)))
             want = np.argsort(np.where(valid, key, np.iinfo(np.int32).max), kind="stable")
             assert np.array_equal(got, want), (spread, key, valid)
+
+
+def test_listed_in_key_order_is_the_argsort_of_the_valid_slots_then_minus_one():
+    """The min-extraction list (packed keys) and its sort fallback (keys too far apart) both give
+    the valid slots in stable key order, then -1; also batched under `vmap_games`, where each
+    game's list stops at its own count while the loop runs to the batch's largest."""
+    rng = np.random.default_rng(3)
+    n = 64
+    big = np.iinfo(np.int32).max
+    for spread in (50, 10**9):
+        keys, valids, wants = [], [], []
+        for density in (0.0, 0.05, 0.6, 1.0):
+            key = rng.integers(0, spread, n)
+            key[rng.integers(0, n, 8)] = key[0]  # ties
+            valid = rng.random(n) < density
+            want = np.argsort(np.where(valid, key, big), kind="stable")
+            want = np.where(np.arange(n) < valid.sum(), want, -1)
+            got = np.asarray(primitives.listed_in_key_order(jnp.asarray(key, jnp.int32),
+                                                            jnp.asarray(valid)))
+            assert np.array_equal(got, want), (spread, density)
+            keys.append(key), valids.append(valid), wants.append(want)
+        batched = vmap_games(primitives.listed_in_key_order)(jnp.asarray(np.stack(keys), jnp.int32),
+                                                             jnp.asarray(np.stack(valids)))
+        assert np.array_equal(np.asarray(batched), np.stack(wants)), spread
 
 
 def test_nearest_unit_equals_first_min_over_distances(params8):
