@@ -69,10 +69,19 @@ def reservation_bitmap_size(params: GameParams) -> int:
     return (params.padded_height + 2) * params.padded_width
 
 
-def reservation_bitmap(positions, size: int):
-    """`(size,)` bool: True at every reserved position (-1 entries reserve nothing)."""
-    return jnp.zeros((size,), bool).at[jnp.where(positions >= 0, positions, size)].set(
-        True, mode="drop")
+def _word_has(words, pos):
+    """Whether position `pos` (>= 0) is set in a bitmap of positions held as uint32 words (bit
+    `p % 32` of word `p // 32`): the decoder's record of the rows accepted so far, tested and
+    extended with a few elementwise ops on a handful of words instead of a scatter into a
+    boolean map (XLA:CPU runs every scatter as its own serial loop)."""
+    word = jnp.sum(jnp.where(jnp.arange(words.shape[-1]) == pos >> 5, words, 0), dtype=jnp.uint32)
+    return ((word >> (pos & 31).astype(jnp.uint32)) & 1) == 1
+
+
+def _word_add(words, pos, do):
+    """`_word_has`' bitmap with position `pos` set where `do`."""
+    bit = jnp.uint32(1) << (pos & 31).astype(jnp.uint32)
+    return words | jnp.where(do & (jnp.arange(words.shape[-1]) == pos >> 5), bit, jnp.uint32(0))
 
 
 def stored_act(state: GameState) -> Act:
@@ -213,13 +222,12 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
     pending, pending_cost = pending_reservations(params, state)
     resources = state.player_resources
 
-    # The reservations seen by each phase, as bitmaps over Java's (shifted) positions: the first
-    # player sees the pending ones and its own accepted rows, phantoms included; a later player
-    # the pending ones, the earlier player's *stored* (legal) rows and its own accepted rows.
-    # (Java: one accumulator per player's decode, C8/C11.) One lookup per row instead of a
-    # comparison against every slot.
-    size = reservation_bitmap_size(params)
-    seen_first = reservation_bitmap(pending, size)
+    # The reservations seen by each phase: the pending ones (compared against every slot's, one
+    # fused reduction per row), plus a bitmap of rows accepted in this step: the first player's
+    # own accepted rows, phantoms included; for a later player the earlier player's *stored*
+    # (legal) rows and its own accepted rows (Java: one accumulator per player's decode,
+    # C8/C11).
+    words = jnp.zeros((-(-reservation_bitmap_size(params) // 32),), jnp.uint32)
 
     def body(carry):
         state, seen_first, seen_later, acc_first, acc_later, last = carry
@@ -237,8 +245,8 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
         act = rules.decode_row(row, units.x, units.y)
         pos = rules.reserved_position(params, units.x, units.y, act)
         cost = jnp.where(jnp.arange(2) == player, rules.reserved_cost(params, act), 0)
-        at_pos = jnp.clip(pos, 0, size - 1)
-        taken = (pos >= 0) & jnp.where(phase == 0, seen_first[at_pos], seen_later[at_pos])
+        taken = (pos >= 0) & (jnp.any(pending == pos)
+                              | _word_has(jnp.where(phase == 0, seen_first, seen_later), pos))
         acc = jnp.where(phase == 0, acc_first, acc_later)
         ok = ~taken & cost_consistent(cost, acc, resources) & active
         legal = rules.is_legal_units(params, state, units, act)
@@ -246,10 +254,8 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
         final = rules.select_act(legal, act, rules.none_act(duration, act))
         state = _store(params, state, s, final, state.next_seq + k, ok, duration)
         reserve = ok & (pos >= 0)
-        seen_first = seen_first.at[jnp.where(reserve & (phase == 0), pos, size)].set(
-            True, mode="drop")
-        seen_later = seen_later.at[jnp.where(reserve & ((phase > 0) | legal), pos, size)].set(
-            True, mode="drop")
+        seen_first = _word_add(seen_first, pos, reserve & (phase == 0))
+        seen_later = _word_add(seen_later, pos, reserve & ((phase > 0) | legal))
         added = jnp.where(ok, cost, 0)
         acc_first = acc_first + jnp.where(phase == 0, added, 0)
         acc_later = acc_later + jnp.where(phase == 0, jnp.where(legal, added, 0), added)
@@ -258,7 +264,7 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
     count = batch_max(sum(jnp.sum(mask) for mask in idle))
     state = jax.lax.fori_loop(
         0, count, lambda i, c: body(c),
-        (state, seen_first, seen_first, pending_cost, pending_cost, jnp.int32(-1)))[0]
+        (state, words, words, pending_cost, pending_cost, jnp.int32(-1)))[0]
     # The reward trace, read off the stored assignments rather than written in the loop (fewer
     # scatters per unit): an idle unit either got its validated row stored now, or was dropped
     # (NONE(1), not stored). Only validity makes a stored NONE last longer than the agent's
@@ -307,11 +313,21 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
               target_y=action.target_y.astype(jnp.int32),
               duration=action.duration.astype(jnp.int32))
     pre_issue = state
-    resources = state.player_resources
+    p = jnp.clip(player, 0, 1)
+    budget = state.player_resources[p]
     time = state.time
+    # Every stored assignment's usage, kept up to date through the loop (only a store and a
+    # CANCEL_BOTH change one) instead of recomputed for all slots per entry: its position, and
+    # its cost for `player`, the only player whose cost a bot entry has (the cost test skips a
+    # player the new usage costs nothing).
+    stored = stored_act(state)
+    owner = state.owner.astype(jnp.int32)
+    e_pos0 = rules.reserved_position(params, state.x.astype(jnp.int32), state.y.astype(jnp.int32),
+                                     stored)
+    e_cost0 = jnp.where(owner == player, rules.reserved_cost(params, stored), 0)
 
     def issue_one(i, carry):
-        state, trace = carry
+        state, trace, e_pos, e_cost = carry
         s = safe_unit[i]
         present = ((unit[i] >= 0) & state.alive[s] & (state.owner[s] == player)
                    & ~state.busy[s])
@@ -324,21 +340,17 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
         ux = state.x[s].astype(jnp.int32)
         uy = state.y[s].astype(jnp.int32)
         ru_pos = rules.reserved_position(params, ux, uy, ua)
-        ru_cost = jnp.zeros((2,), jnp.int32).at[jnp.clip(player, 0, 1)].set(
-            rules.reserved_cost(params, ua))
-        stored = stored_act(state)
-        e_pos = rules.reserved_position(params, state.x.astype(jnp.int32),
-                                        state.y.astype(jnp.int32), stored)
-        e_cost = jnp.zeros((n, 2), jnp.int32).at[
-            jnp.arange(n), jnp.clip(state.owner, 0, 1)].set(rules.reserved_cost(params, stored))
+        ru_cost = rules.reserved_cost(params, ua)
         pos_clash = (ru_pos >= 0) & (e_pos == ru_pos)
-        cost_clash = ~cost_consistent(e_cost, ru_cost[None, :], resources)
+        total = e_cost + ru_cost
+        # `cost_consistent` with the new usage's cost at `player` only.
+        cost_clash = (ru_cost != 0) & (total > 0) & (total > budget)
         conflict = present & state.busy & (pos_clash | cost_clash)
         cur = rules.eta(params, ut, ua)
 
         # Walk the conflicting assignments in insertion order (usually none).
         def walk(c):
-            remaining, cur, state, replaced_new, older_first, cancelled = c
+            remaining, cur, state, replaced_new, older_first, cancelled, e_pos, e_cost = c
             e = jnp.argmin(jnp.where(remaining, state.action_seq, _BIG))
             has = remaining[e]  # False once this game has no conflict left (batched loops)
             same_cycle = state.action_start[e] == time
@@ -350,14 +362,20 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
             older_first = older_first | (has & ~same_cycle & ~replaced_new)
             cancelled = cancelled.at[e_idx].set(True, mode="drop")
             cur = jnp.where(has, jnp.where(same_cycle, d, -1), cur)
+            # The cancelled assignment is a NONE now: it reserves nothing.
             return (remaining.at[e].set(False), cur, state, replaced_new | has, older_first,
-                    cancelled)
+                    cancelled, e_pos.at[e_idx].set(-1, mode="drop"),
+                    e_cost.at[e_idx].set(0, mode="drop"))
 
-        remaining, cur, state, replaced, older_first, cancelled = jax.lax.fori_loop(
+        remaining, cur, state, replaced, older_first, cancelled, e_pos, e_cost = jax.lax.fori_loop(
             0, batch_max(jnp.sum(conflict)), lambda j, c: walk(c),
-            (conflict, cur, state, jnp.zeros((), bool), jnp.zeros((), bool), trace.cancelled))
+            (conflict, cur, state, jnp.zeros((), bool), jnp.zeros((), bool), trace.cancelled,
+             e_pos, e_cost))
         final = rules.select_act(replaced, rules.none_act(cur, ua), ua)
         state = _store(params, state, s, final, state.next_seq, present)
+        at_s = jnp.where(present, s, n)
+        e_pos = e_pos.at[at_s].set(jnp.where(replaced, -1, ru_pos), mode="drop")
+        e_cost = e_cost.at[at_s].set(jnp.where(replaced, 0, ru_cost), mode="drop")
         # An older-assignment conflict hit before any CANCEL_BOTH rewrites Java's pair in place,
         # so the reward trace sees NONE; a CANCEL_BOTH victim keeps its original action (§5.6).
         traced = rules.select_act(older_first, rules.none_act(-1, ua), ua)
@@ -366,11 +384,11 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
             cancelled=cancelled.at[jnp.where(present & replaced, s, n)].set(True, mode="drop"),
             invalid=trace.invalid.at[jnp.where(present & ~legal, s, n)].set(True, mode="drop"))
         state = state.replace(next_seq=state.next_seq + present.astype(jnp.int32))
-        return state, trace
+        return state, trace, e_pos, e_cost
 
     # Trip count: up to the last used entry of the list.
     used = batch_max(jnp.where(unit >= 0, jnp.arange(capacity) + 1, 0).max())
-    state, trace = jax.lax.fori_loop(0, used, issue_one, (state, trace))
+    state, trace, _, _ = jax.lax.fori_loop(0, used, issue_one, (state, trace, e_pos0, e_cost0))
     return state, trace
 
 

@@ -261,12 +261,15 @@ def _observe_standard(params: GameParams, state: GameState, player, terrain_plan
     hp_, wp = params.padded_height, params.padded_width
     cells = hp_ * wp
     i32 = jnp.int32
-    owner = state.owner.astype(i32)
-    rel = jnp.where(owner < 0, 0, jnp.where(owner == player, 1, 2))
+    # The owner field holds `owner + 1` (0 neutral or empty, 1 player 0, 2 player 1), not the
+    # owner relative to `player`: the words are then the same for both players, so a vmap over
+    # the players (self-play) gathers them once; the owner channels compare with
+    # player-dependent values instead.
     action = jnp.where(state.busy, state.action_type.astype(i32), 0)
     per_slot = (jnp.clip(state.hp.astype(i32), 0, 4)
                 | (jnp.clip(state.resources.astype(i32), 0, 4) << _F_RES)
-                | (rel << _F_OWNER) | ((state.unit_type.astype(i32) + 1) << _F_TYPE)
+                | ((state.owner.astype(i32) + 1) << _F_OWNER)
+                | ((state.unit_type.astype(i32) + 1) << _F_TYPE)
                 | (action << _F_ACTION))
     slot = state.occupancy.astype(i32)
     word = jnp.where(slot >= 0, per_slot[jnp.maximum(slot, 0)], 0)
@@ -284,6 +287,9 @@ def _observe_standard(params: GameParams, state: GameState, player, terrain_plan
     shift = jnp.array([s for s, _, _ in specs], i32)
     fmask = jnp.array([m for _, m, _ in specs], i32)
     value = jnp.array([v for _, _, v in specs], i32)
+    # owner_self is `player + 1`, owner_enemy `2 - player` (specs hold 1 and 2: player 0's view).
+    self_or_enemy = jnp.array([0] * OWNER + [0, 1, -1] + [0] * (len(specs) - OWNER - 3), i32)
+    value = value + self_or_enemy * player
     w = word[:, None]
     out = (((w >> shift) & fmask) == value) & (w >= 0)
     return out.astype(jnp.uint8).reshape(hp_, wp, len(specs))
