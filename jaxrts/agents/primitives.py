@@ -66,7 +66,8 @@ def listed_in_key_order(key, valid):
     `where(arange(n) < count, argsort_valid(key, valid), -1)`.
 
     Why not `argsort_valid`: a bot's list usually names a few of the n slots (PassiveAI's free
-    units), and a sort of all n per game costs more than the rest of its step. So the slots are
+    units), and a sort of all n per game every step was about a tenth of a PassiveAI env step's
+    op time (docs/BENCHMARKS.md, RL-env run 4). So the slots are
     taken one per iteration, by a plain `min` over the packed key `rel * n + index` (as in
     `argsort_valid`), to the batch's largest count; where the packed key does not fit, the
     sort is the exact fallback (a real `cond`: the predicate is batch-wide)."""

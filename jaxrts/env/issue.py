@@ -213,7 +213,8 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
     done = ((len(player_ids) * cells) << slot_bits) | ((1 << slot_bits) - 1)
     if done >= _BIG:
         raise ValueError(f"map too large for the decode order: {len(player_ids)} x {cells} "
-                         f"cells x {n} slots does not fit an int32")
+                         f"cells x {n} slots does not fit an int32; load the map with fewer "
+                         f"slots (load_map(..., max_units='economic' or a number))")
     order = jnp.full((n,), done, jnp.int32)
     slot_ids = jnp.arange(n, dtype=jnp.int32)
     for i, mask in enumerate(idle):

@@ -273,3 +273,18 @@ def test_step_seated_issues_player_0_first_whoever_sits_there(p8):
         ref, _ = plain(p8, state0, *((r, l) if seat == 0 else (l, r)))
         got = jax.tree.map(lambda a: a[g], out)
         assert first_difference(canonical_from_jax(ref, p8), canonical_from_jax(got, p8)) is None
+
+
+def test_a_decode_order_beyond_int32_is_a_clear_error_and_fewer_slots_fit():
+    """The decoder packs `(player, cell, slot)` into one int32 order key. With two players and one
+    slot per cell, a 128 x 256 padded grid does not fit; the step then refuses at trace time
+    with the remedy in the message, and the same grid with a smaller slot table traces."""
+    rows = jax.ShapeDtypeStruct((2, 128 * 256, 7), jnp.int8)
+
+    def trace(params):
+        return jax.eval_shape(lambda s, r: game.step_self_play(params, s, r),
+                              game.init(params), rows)
+
+    with pytest.raises(ValueError, match="too large for the decode order.*max_units"):
+        trace(load_map("maps/4x4/base4x4.xml", pad_to=(128, 256)))
+    trace(load_map("maps/4x4/base4x4.xml", pad_to=(128, 256), max_units=64))
