@@ -35,6 +35,17 @@ def unit_xy(state: GameState):
     return state.x.astype(jnp.int32), state.y.astype(jnp.int32)
 
 
+def _rebased(key, valid):
+    """`(rel, lim, fits)`: the valid keys rebased on their minimum (0 elsewhere), the sentinel
+    `lim` they must stay below for the packed key `rel * n + index` to fit an int32, and whether
+    they do across the batch."""
+    n = key.shape[-1]
+    lim = BIG // n - 1
+    base = jnp.min(jnp.where(valid, key, BIG), axis=-1, keepdims=True)
+    rel = jnp.where(valid, key - base, 0)
+    return rel, lim, ~batch_any(jnp.any(valid & (rel >= lim)))
+
+
 def argsort_valid(key, valid):
     """The slots ordered by `key` ascending among `valid` (ties by slot index), then the invalid
     slots in index order: `argsort(where(valid, key, BIG))` with a stable sort.
@@ -46,10 +57,7 @@ def argsort_valid(key, valid):
     issue sequences grow slowly: the packed path holds for games far beyond any map's cap); the
     plain argsort is the exact fallback, taken by a real `cond` (the predicate is batch-wide)."""
     n = key.shape[-1]
-    lim = BIG // n - 1  # the sentinel of invalid slots; valid rebased keys stay below it
-    base = jnp.min(jnp.where(valid, key, BIG), axis=-1, keepdims=True)
-    rel = jnp.where(valid, key - base, 0)
-    fits = ~batch_any(jnp.any(valid & (rel >= lim)))
+    rel, lim, fits = _rebased(key, valid)
     idx = jnp.arange(n, dtype=jnp.int32)
 
     def packed(_):
@@ -72,10 +80,7 @@ def listed_in_key_order(key, valid):
     `argsort_valid`), to the batch's largest count; where the packed key does not fit, the
     sort is the exact fallback (a real `cond`: the predicate is batch-wide)."""
     n = key.shape[-1]
-    lim = BIG // n - 1
-    base = jnp.min(jnp.where(valid, key, BIG), axis=-1, keepdims=True)
-    rel = jnp.where(valid, key - base, 0)
-    fits = ~batch_any(jnp.any(valid & (rel >= lim)))
+    rel, _, fits = _rebased(key, valid)
     idx = jnp.arange(n, dtype=jnp.int32)
     count = jnp.sum(valid, dtype=jnp.int32)
 

@@ -343,9 +343,8 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
         ru_pos = rules.reserved_position(params, ux, uy, ua)
         ru_cost = rules.reserved_cost(params, ua)
         pos_clash = (ru_pos >= 0) & (e_pos == ru_pos)
-        total = e_cost + ru_cost
-        # `cost_consistent` with the new usage's cost at `player` only.
-        cost_clash = (ru_cost != 0) & (total > 0) & (total > budget)
+        # The cost test with the new usage's cost at `player` only (one player column).
+        cost_clash = ~cost_consistent(e_cost[:, None], ru_cost[None], budget)
         conflict = present & state.busy & (pos_clash | cost_clash)
         cur = rules.eta(params, ut, ua)
 
