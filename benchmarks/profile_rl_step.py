@@ -79,9 +79,16 @@ def source_tables(hlo: str):
 
     ops = {}
     for line in hlo.splitlines():
+        if _CONTROL_FLOW.search(line):
+            continue  # see _CONTROL_FLOW
         if m := re.match(r"\s*(?:ROOT )?%?([\w.\-]+) = (\S+) .*stack_frame_id=(\d+)", line):
             ops[m[1]] = (m[2], stack(int(m[3])))
     return ops
+
+
+# A `while`, `conditional` or `call` op's trace event spans the events of the ops it runs, so
+# counting it as an op would count its body twice; its ops are counted instead.
+_CONTROL_FLOW = re.compile(r"^\s*(?:ROOT )?%?[\w.\-]+ = .*? (?:while|conditional|call)\(")
 
 
 def op_events(trace_dir: str, ops):

@@ -54,20 +54,11 @@ _BIG = jnp.iinfo(jnp.int32).max
 
 
 def _shift(grid, dy: int, dx: int, fill):
-    """`out[y, x] = grid[y+dy, x+dx]`, `fill` outside the array. Written as a slice
-    concatenated with a fill strip, which fuses into its consumer; a pad shared by several
-    shifts is written out in full first."""
-    h, w = grid.shape
-    out = grid
-    if dy:
-        strip = jnp.full((min(abs(dy), h), w), fill, grid.dtype)
-        out = (jnp.concatenate([out[dy:], strip], 0) if dy > 0
-               else jnp.concatenate([strip, out[:h + dy]], 0))
-    if dx:
-        strip = jnp.full((h, min(abs(dx), w)), fill, grid.dtype)
-        out = (jnp.concatenate([out[:, dx:], strip], 1) if dx > 0
-               else jnp.concatenate([strip, out[:, :w + dx]], 1))
-    return out
+    """`out[y, x] = grid[y+dy, x+dx]`, `fill` outside the array: one `lax.pad` with a negative
+    low edge (a crop) and a positive high edge, or the reverse, which fuses into its consumer
+    as an offset read and a bounds test (a slice concatenated with a fill strip is a select
+    between operands per element, and XLA:CPU writes it out as its own grid)."""
+    return jax.lax.pad(grid, jnp.asarray(fill, grid.dtype), ((-dy, dy, 0), (-dx, dx, 0)))
 
 
 # The mask is built bit-packed: XLA:CPU writes a `(cells, 78)` array assembled from 78 separate
@@ -160,9 +151,9 @@ def _raw_components(params: GameParams, state: GameState, player):
     `raw` in the `_RAW_*` layout and `nb_cell[d]` the neighbour cell in direction d (`cells` off
     the board).
 
-    Each cell reads one word: its unit's `_slot_words` entry (or BLOCKED / EMPTY); the
-    neighbours' words come from shifted copies of that grid, the attack targets from row
-    bitboards of the enemy cells."""
+    Each cell reads one word: its unit's `_slot_words` entry (or BLOCKED / EMPTY); what it needs
+    of its neighbours comes from shifted copies of a grid of 3-bit summaries, the attack targets
+    from row bitboards of the enemy cells."""
     hp_, wp = params.padded_height, params.padded_width
     cells = hp_ * wp
     player = jnp.asarray(player, jnp.int32)
@@ -178,25 +169,31 @@ def _raw_components(params: GameParams, state: GameState, player):
     can_move = _flag(v, _PV_CAN_MOVE)
     can_harvest = _flag(v, _PV_CAN_HARVEST)
     carries = _flag(v, _PV_CARRIES)
-    grid = cv.reshape(hp_, wp)
-    on2 = on_board.reshape(hp_, wp)
-    move, harvest, ret, free, nb_cell = [], [], [], [], []
+    # What a unit reads of each neighbour, one bit each in the `_RAW_*` field of the action it
+    # enables: empty (move), a resource (harvest), a stockpile of `player` (return); walls and
+    # off-board cells are none of these. The four neighbours' bits are or-ed into one word per
+    # cell from shifted copies of this grid, each read once (one fused loop, not four grids).
+    unit = cv >= 0
+    reads = (jnp.where(cv == rules.EMPTY, _U(1 << _RAW_MOVE), _U(0))
+             | jnp.where(unit & _flag(v, _PV_IS_RESOURCE), _U(1 << _RAW_HARVEST), _U(0))
+             | jnp.where(unit & _flag(v, _PV_IS_STOCKPILE) & (owner == player),
+                         _U(1 << _RAW_RETURN), _U(0)))
+    grid = reads.reshape(hp_, wp)
+    nb = jnp.zeros((cells,), _U)
     for d in range(NUM_DIRS):
-        nb = _shift(grid, DIR_DY[d], DIR_DX[d], rules.BLOCKED).reshape(-1)
-        unit = nb >= 0
-        empty = nb == rules.EMPTY
-        move.append(can_move & empty)
-        harvest.append(can_harvest & ~carries & unit & _flag(nb, _PV_IS_RESOURCE))
-        ret.append(can_harvest & carries & unit & _flag(nb, _PV_IS_STOCKPILE)
-                   & ((nb & 3) - 1 == player))
-        free.append(empty)
-        nb_cell.append(jnp.where(_shift(on2, DIR_DY[d], DIR_DX[d], False).reshape(-1),
-                                 (yy + DIR_DY[d]) * wp + xx + DIR_DX[d], cells))
+        nb = nb | (_shift(grid, DIR_DY[d], DIR_DX[d], _U(0)).reshape(-1) << d)
+    empty4 = _field(nb, _RAW_MOVE, NUM_DIRS)
+    usable = (jnp.where(can_move, _U(0xF << _RAW_MOVE), _U(0))
+              | jnp.where(can_harvest & ~carries, _U(0xF << _RAW_HARVEST), _U(0))
+              | jnp.where(can_harvest & carries, _U(0xF << _RAW_RETURN), _U(0)))
+    on2 = on_board.reshape(hp_, wp)
+    nb_cell = [jnp.where(_shift(on2, DIR_DY[d], DIR_DX[d], False).reshape(-1),
+                         (yy + DIR_DY[d]) * wp + xx + DIR_DX[d], cells) for d in range(NUM_DIRS)]
     resources = state.player_resources[jnp.clip(player, 0, 1)]
     affordable = _bits([resources >= params.utt.cost[k] for k in range(NUM_TYPES)])  # scalar
     afford = (_field(v, _PV_PRODUCES, NUM_TYPES).astype(_U)) & affordable
-    raw = (_bits(move, _RAW_MOVE) | _bits(harvest, _RAW_HARVEST) | _bits(ret, _RAW_RETURN)
-           | _bits(free, _RAW_FREE) | (afford << _RAW_AFFORD) | _bits([source], _RAW_SOURCE))
+    raw = ((nb & usable) | (empty4 << _RAW_FREE) | (afford << _RAW_AFFORD)
+           | (source.astype(_U) << _RAW_SOURCE))
 
     # Attack: an enemy (owner >= 0, not the player) at an offset within the unit's range (the
     # disk of `_disk_words`, selected by the unit's clipped range).
