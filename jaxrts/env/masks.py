@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxrts.env import issue as issue_lib
-from jaxrts.env import rules
+from jaxrts.env import rules, unit_words
 from jaxrts.env.batching import batch_max
 from jaxrts.env.observation import reserved_cells
 from jaxrts.env.state import (ATTACK_WINDOW, DIR_DX, DIR_DY, MOVE, NUM_DIRS, PRODUCE,
@@ -91,13 +91,6 @@ def _field(word, first: int, width: int):
     return (word >> first) & ((1 << width) - 1)
 
 
-# Per-slot unit word gathered once per cell by `_raw_components` (one gather instead of one per
-# field, and the per-type lookups done per slot instead of per cell): bits 0-7 the cell code
-# `4*type + owner + 1`, then the flags and fields below.
-_PV_BUSY, _PV_CARRIES, _PV_CAN_MOVE, _PV_CAN_HARVEST = 8, 9, 10, 11
-_PV_RANGE, _PV_PRODUCES, _PV_IS_RESOURCE, _PV_IS_STOCKPILE = 12, 14, 21, 22
-
-
 def _disk_words():
     """Per clipped attack range r (0-3): the attack offsets `getUnitActions` lists, as the
     (lo, hi) words of the packed attack layout: the disk dx^2 + dy^2 <= r^2 without the centre
@@ -122,24 +115,6 @@ def _by_small(table, index):
     return out
 
 
-def _slot_words(params: GameParams, state: GameState):
-    """`(slots,)` int32: each slot's unit word (`_PV_*` layout)."""
-    utt = params.utt
-    ut = state.unit_type.astype(jnp.int32)
-    owner = state.owner.astype(jnp.int32)
-    produces_bits = jnp.sum(utt.produces.astype(jnp.int32) << jnp.arange(NUM_TYPES), axis=-1)
-    rng = jnp.minimum(utt.attack_range.astype(jnp.int32) * utt.can_attack.astype(jnp.int32), _R)
-    per_type = ((utt.can_move.astype(jnp.int32) << _PV_CAN_MOVE)
-                | (utt.can_harvest.astype(jnp.int32) << _PV_CAN_HARVEST)
-                | (jnp.maximum(rng, 0) << _PV_RANGE)
-                | (produces_bits.astype(jnp.int32) << _PV_PRODUCES)
-                | (utt.is_resource.astype(jnp.int32) << _PV_IS_RESOURCE)
-                | (utt.is_stockpile.astype(jnp.int32) << _PV_IS_STOCKPILE))
-    return ((4 * ut + owner + 1) | (state.busy.astype(jnp.int32) << _PV_BUSY)
-            | ((state.resources > 0).astype(jnp.int32) << _PV_CARRIES)
-            | rules.by_type(per_type, ut))
-
-
 def _flag(v, bit: int):
     return ((v >> bit) & 1) == 1
 
@@ -151,33 +126,34 @@ def _raw_components(params: GameParams, state: GameState, player):
     `raw` in the `_RAW_*` layout and `nb_cell[d]` the neighbour cell in direction d (`cells` off
     the board).
 
-    Each cell reads one word: its unit's `_slot_words` entry (or BLOCKED / EMPTY); what it needs
-    of its neighbours comes from shifted copies of a grid of 3-bit summaries, the attack targets
-    from row bitboards of the enemy cells."""
+    Each cell reads one word: its unit's word (`unit_words`), or BLOCKED / EMPTY; what it
+    needs of its neighbours comes from shifted copies of a grid of 3-bit summaries, the attack
+    targets from row bitboards of the enemy cells."""
     hp_, wp = params.padded_height, params.padded_width
     cells = hp_ * wp
     player = jnp.asarray(player, jnp.int32)
     slot = state.occupancy.astype(jnp.int32)
     has = slot >= 0
-    v = _slot_words(params, state)[jnp.maximum(slot, 0)]
+    v = unit_words.cell_words(params, state)
     yy, xx = jnp.divmod(jnp.arange(cells, dtype=jnp.int32), wp)
     on_board = (xx < params.width) & (yy < params.height)
     blocked = (params.terrain.reshape(-1) != 0) | ~on_board
     cv = jnp.where(blocked, rules.BLOCKED, jnp.where(has, v, rules.EMPTY))
-    owner = (v & 3) - 1
-    source = has & (owner == player) & ~_flag(v, _PV_BUSY)
-    can_move = _flag(v, _PV_CAN_MOVE)
-    can_harvest = _flag(v, _PV_CAN_HARVEST)
-    carries = _flag(v, _PV_CARRIES)
+    owner = _field(v, unit_words.F_OWNER, 2) - 1
+    source = has & (owner == player) & ~_flag(v, unit_words.F_BUSY)
+    can_move = _flag(v, unit_words.F_CAN_MOVE)
+    can_harvest = _flag(v, unit_words.F_CAN_HARVEST)
+    carries = _field(v, unit_words.F_RES, 3) > 0
     # What a unit reads of each neighbour, one bit each in the `_RAW_*` field of the action it
     # enables: empty (move), a resource (harvest), a stockpile of `player` (return); walls and
     # off-board cells are none of these. The four neighbours' bits are or-ed into one word per
     # cell from shifted copies of this grid, each read once (one fused loop, not four grids).
     unit = cv >= 0
+    resource = unit & _flag(v, unit_words.F_IS_RESOURCE)
+    own_stockpile = unit & _flag(v, unit_words.F_IS_STOCKPILE) & (owner == player)
     reads = (jnp.where(cv == rules.EMPTY, _U(1 << _RAW_MOVE), _U(0))
-             | jnp.where(unit & _flag(v, _PV_IS_RESOURCE), _U(1 << _RAW_HARVEST), _U(0))
-             | jnp.where(unit & _flag(v, _PV_IS_STOCKPILE) & (owner == player),
-                         _U(1 << _RAW_RETURN), _U(0)))
+             | jnp.where(resource, _U(1 << _RAW_HARVEST), _U(0))
+             | jnp.where(own_stockpile, _U(1 << _RAW_RETURN), _U(0)))
     grid = reads.reshape(hp_, wp)
     nb = jnp.zeros((cells,), _U)
     for d in range(NUM_DIRS):
@@ -191,14 +167,14 @@ def _raw_components(params: GameParams, state: GameState, player):
                          (yy + DIR_DY[d]) * wp + xx + DIR_DX[d], cells) for d in range(NUM_DIRS)]
     resources = state.player_resources[jnp.clip(player, 0, 1)]
     affordable = _bits([resources >= params.utt.cost[k] for k in range(NUM_TYPES)])  # scalar
-    afford = (_field(v, _PV_PRODUCES, NUM_TYPES).astype(_U)) & affordable
+    afford = (_field(v, unit_words.F_PRODUCES, NUM_TYPES).astype(_U)) & affordable
     raw = ((nb & usable) | (empty4 << _RAW_FREE) | (afford << _RAW_AFFORD)
            | (source.astype(_U) << _RAW_SOURCE))
 
     # Attack: an enemy (owner >= 0, not the player) at an offset within the unit's range (the
     # disk of `_disk_words`, selected by the unit's clipped range).
     enemy = (cv >= 0) & (owner >= 0) & (owner != player)
-    r = _field(v, _PV_RANGE, 2)
+    r = _field(v, unit_words.F_RANGE, 2)
     disk_lo, disk_hi = _by_small(_DISK_LO, r), _by_small(_DISK_HI, r)
     if wp + 2 * _R <= 32:
         lo, hi = _attack_bitboard(enemy.reshape(hp_, wp))
@@ -367,29 +343,43 @@ def _segments(w0, w1, w2):
         ((w1, w2), MASK_LEN - MASK_ATTACK)]
 
 
-def _select_bit(word, r):
-    """Position of the `r`-th (0-based) set bit of the uint32 `word`, elementwise, by a binary
-    search on popcounts (5 steps; a 32-step scan would be a long serial chain per element).
-    Meaningless where `word` has no more than `r` set bits."""
+def _select_bit(word, r, width: int = 32):
+    """Position of the `r`-th (0-based) set bit of the uint32 `word` (bits at and above `width`
+    clear), elementwise, by a binary search on popcounts: ceil(log2(width)) steps (a 32-step
+    scan would be a long serial chain per element). Meaningless where `word` has no more than
+    `r` set bits."""
     pos = jnp.zeros(jnp.shape(word), jnp.int32)
     r = r.astype(_U)
-    for half in (16, 8, 4, 2, 1):
+    half = 1 << max(0, math.ceil(math.log2(width)) - 1)
+    while half >= 1:
         low = jax.lax.population_count(word & ((1 << half) - 1))
         right = r >= low
         r = jnp.where(right, r - low, r)
         pos = jnp.where(right, pos + half, pos)
         word = jnp.where(right, word >> half, word)
+        half //= 2
     return pos
 
 
-def _pick(words, r):
-    """The `r`-th set bit over one word or the pair `(lo, hi)` (hi's bits numbered from 32)."""
+def _pick(words, r, width: int):
+    """The `r`-th set bit over one word of `width` bits or the pair `(lo, hi)` (hi's bits
+    numbered from 32, `width` counting both)."""
     if len(words) == 1:
-        return _select_bit(words[0], r)
+        return _select_bit(words[0], r, width)
     lo, hi = words
     n_lo = jax.lax.population_count(lo).astype(jnp.int32)
     in_hi = r >= n_lo
-    return jnp.where(in_hi, 32 + _select_bit(hi, r - n_lo), _select_bit(lo, r))
+    return jnp.where(in_hi, 32 + _select_bit(hi, r - n_lo, width - 32), _select_bit(lo, r))
+
+
+def _digit(bits, count):
+    """`(floor(bits * count / 2^32), bits * count mod 2^32)` for uint32 `bits` and `count`
+    below 2^16: `bits` read as a fraction in [0, 1), its next digit in radix `count` and the
+    fraction left. In 32-bit multiplies (no 64-bit integers without x64), not a division: XLA:CPU
+    runs integer division one element at a time, and a row's seven divisions and seven
+    remainders cost several times the rest of its draw."""
+    low16 = (bits & 0xFFFF) * count
+    return ((bits >> 16) * count + (low16 >> 16)) >> 16, bits * count
 
 
 # Rows sampled in chunks of this many source cells per game (one chunk covers a typical game's
@@ -399,15 +389,18 @@ SAMPLE_CHUNK = 16
 
 def _draw(w0, w1, w2, bits):
     """One packed row (uint32, `_ROW_SHIFTS` layout) per element from the packed mask words and
-    one uniform uint32 each: the bits split in mixed radix by the per-component option counts,
-    each digit picking among the allowed options (0 where a component allows none)."""
+    one uniform uint32 each. The uint32, read as a fraction in [0, 1), gives its digits in mixed
+    radix by the per-component option counts (`_digit`), each digit picking among the allowed
+    options (0 where a component allows none). The digits together are `floor(bits * C / 2^32)`
+    for `C` the product of the counts (at most 526,848), so each joint choice has
+    `floor(2^32 / C)` or one more of the 2^32 inputs: off uniform by at most 1 part in 8,152."""
     packed = jnp.zeros_like(w0)
-    for (seg, _), shift in zip(_segments(w0, w1, w2), _ROW_SHIFTS):
+    for (seg, width), shift in zip(_segments(w0, w1, w2), _ROW_SHIFTS):
         words = seg if isinstance(seg, tuple) else (seg,)
         count = sum(jax.lax.population_count(w) for w in words)
-        pick = _pick(words, (bits % jnp.maximum(count, 1)).astype(jnp.int32))
+        digit, bits = _digit(bits, jnp.maximum(count, 1))
+        pick = _pick(words, digit.astype(jnp.int32), width)
         packed = packed | (jnp.where(count > 0, pick, 0).astype(_U) << shift)
-        bits = bits // jnp.maximum(count, 1)
     return packed
 
 
@@ -423,9 +416,8 @@ def random_valid_rows(key, cell_mask, source, bits=None):
     `(Hp*Wp, 78)` bool or packed `(Hp*Wp, 3)` uint32 (`action_masks(..., packed=True)`);
     `source` `(Hp*Wp,)`. Each source cell's uint32 of `bits` (default
     `jax.random.bits(key, (Hp*Wp,))`; a caller may pass its own, e.g. `sampling.hash_bits` in
-    benchmarks, and `key` is then unused) is split in mixed radix by the cell's option counts,
-    like `sampling.rows_from_bits` (their product is at most 526,848, so each choice is off
-    uniform by at most 1 part in 8,152).
+    benchmarks, and `key` is then unused) is split in mixed radix by the cell's option counts
+    (`_draw`: each joint choice off uniform by at most 1 part in 8,152).
 
     Only the source cells are visited (why: packing and sampling all `Hp*Wp` cells' 78 entries
     cost several engine steps, and a game has a handful of idle units): the source cells are

@@ -27,6 +27,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxrts.env import unit_words
 from jaxrts.env.state import ATTACK, HARVEST, MOVE, PRODUCE, RETURN, GameParams, GameState
 from jaxrts.env.units import NUM_TYPES, TYPE_NAMES
 
@@ -239,7 +240,11 @@ def observe(params: GameParams, state: GameState, player, *, encoding: str = "st
 # The standard encoding from one word per cell: the cell's features as small fields, then each
 # channel is one compare of one field (a single 29-wide elementwise pass over the cells' words,
 # after one gather per cell, instead of a gather per feature per cell and a plane per channel).
-_F_HP, _F_RES, _F_OWNER, _F_TYPE, _F_ACTION, _F_WALL, _F_RESERVED = 0, 3, 6, 8, 12, 15, 16
+# The per-unit fields are `unit_words`' observation word; the cell's own fields follow them.
+_F_HP, _F_RES, _F_OWNER, _F_TYPE, _F_ACTION = (unit_words.F_HP, unit_words.F_RES,
+                                               unit_words.F_OWNER, unit_words.F_TYPE,
+                                               unit_words.F_ACTION)
+_F_WALL, _F_RESERVED = unit_words.FIRST_FREE_BIT, unit_words.FIRST_FREE_BIT + 1
 
 
 def _standard_specs(terrain_planes: bool, reserved_channel: bool):
@@ -261,18 +266,7 @@ def _observe_standard(params: GameParams, state: GameState, player, terrain_plan
     hp_, wp = params.padded_height, params.padded_width
     cells = hp_ * wp
     i32 = jnp.int32
-    # The owner field holds `owner + 1` (0 neutral or empty, 1 player 0, 2 player 1), not the
-    # owner relative to `player`: the words are then the same for both players, so a vmap over
-    # the players (self-play) gathers them once; the owner channels compare with
-    # player-dependent values instead.
-    action = jnp.where(state.busy, state.action_type.astype(i32), 0)
-    per_slot = (jnp.clip(state.hp.astype(i32), 0, 4)
-                | (jnp.clip(state.resources.astype(i32), 0, 4) << _F_RES)
-                | ((state.owner.astype(i32) + 1) << _F_OWNER)
-                | ((state.unit_type.astype(i32) + 1) << _F_TYPE)
-                | (action << _F_ACTION))
-    slot = state.occupancy.astype(i32)
-    word = jnp.where(slot >= 0, per_slot[jnp.maximum(slot, 0)], 0)
+    word = unit_words.cell_words(params, state)
     yy, xx = jnp.divmod(jnp.arange(cells, dtype=i32), wp)
     on_board = (xx < params.width) & (yy < params.height)
     wall = ((params.terrain.reshape(-1) != 0) & on_board) | (pad_as_wall & ~on_board)

@@ -299,7 +299,13 @@ def test_filtered_masks_never_meet_pending_reservations(scale):
     cost are clear of the pending reservations, so every drop the engine reports comes from a
     row accepted earlier in the same step (and such drops do occur: the test sees them)."""
     total_drops = 0
-    for map_path, seed, cycles in ((MAP8, 0, 250 * scale), (BARRACKS16, 1, 200 * scale)):
+    # Same-step collisions come by chance; further seeds are played (every game audited) until
+    # some have occurred.
+    games = [(m, seed + 2 * more, c) for more in range(4)
+             for m, seed, c in ((MAP8, 0, 250 * scale), (BARRACKS16, 1, 200 * scale))]
+    for i, (map_path, seed, cycles) in enumerate(games):
+        if total_drops > 0 and i % 2 == 0:
+            break
         params = H.params_for(map_path)
         step = _masked_step(map_path, True)
         state = H.INIT(params)

@@ -87,14 +87,24 @@ def test_components_count_the_issued_trace():
     """Every shaping component is a count over the acting units of the player in the engine's
     issued-action trace; each produce type separately; attacks only on occupied targets."""
     totals = np.zeros((2, 9))
-    for map_path, cycles in ((MAP8, 300), (BARRACKS16, 500)):
-        params, steps = _game(map_path, 0, cycles, R.RewardConfig())
-        _check_counts(params, steps, totals)
-    # The games exercised gathering, attacks and the produce components.
+
+    def exercised():  # gathering, attacks and the produce components, by both players
+        return bool((totals[:, R.RESOURCE_GATHER] > 0).all()
+                    and (totals[:, R.PRODUCE_WORKER] > 0).all()
+                    and (totals[:, R.ATTACK_REWARD] > 0).all()
+                    and totals[:, [R.PRODUCE_LIGHT, R.PRODUCE_HEAVY, R.PRODUCE_RANGED]].sum() > 0)
+
+    # Random games reach these events by chance (a game whose workers both start a barracks
+    # at once idles for 200 cycles), so further seeds are played until they have all occurred;
+    # every game played is checked.
+    for seed in range(4):
+        for map_path, cycles in ((MAP8, 300), (BARRACKS16, 500)):
+            params, steps = _game(map_path, seed, cycles, R.RewardConfig())
+            _check_counts(params, steps, totals)
+        if exercised():
+            break
     print(dict(zip(R.COMPONENT_NAMES, totals.T.tolist())))
-    assert (totals[:, R.RESOURCE_GATHER] > 0).all() and (totals[:, R.PRODUCE_WORKER] > 0).all()
-    assert (totals[:, R.ATTACK_REWARD] > 0).all()
-    assert totals[:, [R.PRODUCE_LIGHT, R.PRODUCE_HEAVY, R.PRODUCE_RANGED]].sum() > 0
+    assert exercised(), totals
 
 
 def _check_counts(params, steps, totals):
