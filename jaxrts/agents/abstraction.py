@@ -287,5 +287,6 @@ def fill_only_actions(params: GameParams, state: GameState, player) -> ActionLis
     zeros = jnp.zeros((n,), jnp.int32)
     return ActionList(unit=unit, action_type=jnp.full((n,), NONE, jnp.int32), direction=zeros,
                       produce_type=zeros, target_x=zeros, target_y=zeros,
-                      duration=jnp.where(unit >= 0, IDLE_DURATION, 0).astype(jnp.int32))
+                      duration=jnp.where(unit >= 0, IDLE_DURATION, 0).astype(jnp.int32),
+                      fill=True)
 

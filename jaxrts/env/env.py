@@ -241,9 +241,16 @@ class SingleAgentEnv:
                                  episode_length=jnp.zeros((), jnp.int32))
         return self.observe(params, game, seat), state
 
+    def _seat(self, state: SingleAgentState):
+        """The learner's seat this step: a Python int for a fixed seat (static, so the step
+        issues and observes for known players), the state's traced seat when it alternates."""
+        if self.seat == "alternate":
+            return state.learner_seat
+        return 0 if self.seat == "p0" else 1
+
     def step(self, key, state: SingleAgentState, action, params: EnvParams):
         action = _check_rows(action, params.game, ())
-        seat = state.learner_seat
+        seat = self._seat(state)
         prev = state.game
         opp_action, opp_state = self.opponent(key, params.game, prev, state.opponent_state,
                                               1 - seat)
@@ -255,13 +262,15 @@ class SingleAgentEnv:
         done = step_info.terminated | step_info.truncated
         final_obs = self.observe(params, game, seat)
         length = state.episode_length + 1
-        next_seat = seat if self.seat != "alternate" else jnp.where(done, 1 - seat, seat)
+        fixed = self.seat != "alternate"
+        next_seat = state.learner_seat if fixed else jnp.where(done, 1 - seat, seat)
         game_end = game
         game, obs = _auto_reset(params, game, final_obs, done,
-                                lambda p, g: self.observe(p, g, next_seat))
+                                lambda p, g: self.observe(p, g, seat if fixed else next_seat))
         opp_state = _select(done, self.opponent_init(params.game), opp_state)
         info = {"raw_rewards": raw, "final_observation": final_obs, "final_state": game_end,
-                "winner": step_info.winner, "learner_seat": seat, "episode_length": length,
+                "winner": step_info.winner, "learner_seat": state.learner_seat,
+                "episode_length": length,
                 "step_info": step_info}
         new_state = SingleAgentState(game=game, learner_seat=next_seat, opponent_state=opp_state,
                                      episode_length=jnp.where(done, 0, length))

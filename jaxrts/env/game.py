@@ -118,7 +118,17 @@ def step_seated(params: GameParams, state: GameState, learner: AgentRows, oppone
     and after it on seat 1. Because the seat is traced, the learner's rows are issued in both
     places, once for a player id that owns no unit (`NO_PLAYER`), whose decode loop has no
     iterations, so a batch mixing seats pays only for the units that really decode.
+
+    A Python int seat (an env whose learner keeps one side) is `step` with the two actions in
+    seat order: the learner's rows are issued once, without the empty second decode (its
+    pending-reservation scan and trace update cost about a tenth of a step against a bot).
     """
+    if isinstance(learner_seat, int):
+        if learner_seat not in (0, 1):
+            raise ValueError(f"learner_seat must be 0 or 1, got {learner_seat}")
+        if learner_seat == 0:
+            return step(params, state, learner, opponent)
+        return step(params, state, opponent, learner)
     seat = jnp.asarray(learner_seat, jnp.int32)
     if isinstance(opponent, AgentRows):
         rows = jnp.where(seat == 0, jnp.stack([learner.rows, opponent.rows]),

@@ -303,6 +303,8 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
     new action into NONE(-1). Entries naming a slot that is not an idle unit of `player` are
     ignored (Java bots never produce them).
     """
+    if action.fill:
+        return _issue_fill(params, state, player, action, trace)
     n = params.num_slots
     capacity = action.unit.shape[0]
     unit = action.unit.astype(jnp.int32)
@@ -389,6 +391,53 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
     # Trip count: up to the last used entry of the list.
     used = batch_max(jnp.where(unit >= 0, jnp.arange(capacity) + 1, 0).max())
     state, trace, _, _ = jax.lax.fori_loop(0, used, issue_one, (state, trace, e_pos0, e_cost0))
+    return state, trace
+
+
+def _issue_fill(params: GameParams, state: GameState, player, action: ActionList,
+                trace: IssueTrace):
+    """`issue_action_list` for a fill list (`ActionList.fill`: every entry NONE with zero
+    parameters, each naming a different slot), without the per-entry loop's work.
+
+    A NONE is legal for any unit, reserves no cell and costs nothing, so in the loop no entry
+    conflicts with a stored assignment (its usage test cannot fail) and none makes a later entry
+    conflict: each entry naming an idle unit of `player` is stored as it is, the next sequence
+    number in list order, and traced as a NONE. The loop here only finds each entry's slot and
+    sequence number (one select per entry); the assignments and the trace are then written with
+    one select per field instead of a dozen scatters per entry."""
+    n = params.num_slots
+    slot_ids = jnp.arange(n, dtype=jnp.int32)
+    unit = action.unit.astype(jnp.int32)
+    idle = state.alive & (state.owner.astype(jnp.int32) == player) & ~state.busy
+
+    def body(i, carry):
+        stored, seq, duration, count = carry
+        here = (slot_ids == unit[i]) & idle & ~stored
+        return (stored | here, jnp.where(here, state.next_seq + count, seq),
+                jnp.where(here, action.duration[i], duration),
+                count + jnp.any(here).astype(jnp.int32))
+
+    used = batch_max(jnp.where(unit >= 0, jnp.arange(unit.shape[0]) + 1, 0).max())
+    stored, seq, duration, count = jax.lax.fori_loop(
+        0, used, body, (jnp.zeros((n,), bool), state.action_seq,
+                        state.action_duration.astype(jnp.int32), jnp.int32(0)))
+
+    def put(arr, value):
+        return jnp.where(stored, jnp.asarray(value).astype(arr.dtype), arr)
+
+    state = state.replace(
+        busy=state.busy | stored, action_type=put(state.action_type, NONE),
+        action_dir=put(state.action_dir, 0), action_produce_type=put(state.action_produce_type, 0),
+        action_target_x=put(state.action_target_x, 0),
+        action_target_y=put(state.action_target_y, 0),
+        action_start=put(state.action_start, state.time),
+        action_duration=put(state.action_duration, duration), action_seq=seq,
+        next_seq=state.next_seq + count)
+    trace = trace.replace(
+        issued_type=put(trace.issued_type, NONE),
+        issued_produce_type=put(trace.issued_produce_type, -1),
+        issued_target_x=put(trace.issued_target_x, -1),
+        issued_target_y=put(trace.issued_target_y, -1))
     return state, trace
 
 

@@ -119,6 +119,11 @@ class ActionList:
     target_x: jnp.ndarray  # (L,) int32
     target_y: jnp.ndarray  # (L,) int32
     duration: jnp.ndarray  # (L,) int32
+    # Static: the list is the abstraction layer's fill alone (every entry a NONE with zero
+    # parameters, each naming a different slot; PassiveAI's whole action, see
+    # `abstraction.fill_only_actions`). `issue.issue_action_list` then issues it without its
+    # per-entry loop; the result is the loop's.
+    fill: bool = struct.field(pytree_node=False, default=False)
 
     @staticmethod
     def empty(capacity: int) -> "ActionList":

@@ -232,6 +232,54 @@ def test_listed_in_key_order_is_the_argsort_of_the_valid_slots_then_minus_one():
         assert np.array_equal(np.asarray(batched), np.stack(wants)), spread
 
 
+def test_a_fill_list_issues_as_the_per_entry_loop_does(params8):
+    """`ActionList.fill` (PassiveAI's list) is issued without the per-entry loop; on every cycle
+    of a WorkerRush vs LightRush game, both players' fill lists give the loop's state and trace,
+    on the pre-issue state and after the other player's list was issued (this cycle's
+    assignments stored, sequence numbers advanced). The list also names a busy unit there, which
+    both ways ignore."""
+    import dataclasses
+
+    from jaxrts.env import issue as issue_lib
+
+    n = params8.num_slots
+    bots = [registry.get_bot(name) for name in ("WorkerRush", "LightRush")]
+    mem = [b.init_bot_state(params8) for b in bots]
+    act = jax.jit(lambda i, s, bs, p: bots[i].policy(None, params8, s, bs, p), static_argnums=0)
+    issue = jax.jit(lambda s, a, p: issue_lib.issue_action_list(
+        params8, s, p, a, issue_lib.IssueTrace.empty(n)))
+
+    def with_busy_unit(fill, state, p):
+        busy = np.flatnonzero(np.asarray(state.alive & state.busy & (state.owner == p)))
+        unit = np.asarray(fill.unit).copy()
+        free = np.flatnonzero(unit < 0)
+        if len(busy) and len(free):
+            unit[free[0]] = busy[0]
+        return fill.replace(unit=jnp.asarray(unit, jnp.int32),
+                            duration=jnp.where(jnp.asarray(unit) >= 0, 10, 0))
+
+    step = jax.jit(lambda s, a0, a1: game.step(params8, s, a0, a1)[0])
+    state = game.init(params8)
+    checked = stored = 0
+    for _ in range(80):
+        lists = []
+        for p in (0, 1):
+            a, mem[p] = act(p, state, mem[p], p)
+            lists.append(a)
+        after_p0, _ = issue(state, lists[0], 0)
+        for p, on in ((0, state), (1, state), (1, after_p0)):
+            fill = with_busy_unit(abstraction.fill_only_actions(params8, on, p), on, p)
+            assert fill.fill
+            fast = issue(on, fill, p)
+            loop = issue(on, dataclasses.replace(fill, fill=False), p)
+            for a, b in zip(jax.tree.leaves(fast), jax.tree.leaves(loop)):
+                np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+            checked += 1
+            stored += int(np.sum(np.asarray(fast[0].busy) & ~np.asarray(on.busy)))
+        state = step(state, lists[0], lists[1])
+    assert checked == 240 and stored >= 20, stored  # the fills did store assignments
+
+
 def test_nearest_unit_equals_first_min_over_distances(params8):
     """The distance-transform nearest-unit query equals Java's scan (`first_min` over the
     Manhattan distances from each unit, ties by unit order) on random boards, ties included."""

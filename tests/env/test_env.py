@@ -146,8 +146,10 @@ def test_single_agent_seats_alternate_and_match_the_engine(p8, opponent):
         ks = jax.random.split(jax.random.split(jax.random.PRNGKey(1), 75)[t])[1]
         opp_action, _ = opponent(ks, params_game, at(state, t).game,
                                  at(state, t).opponent_state, 1 - seat)
+        # The traced seat, as the alternating env passes it (a Python int takes `step`'s path,
+        # whose sequence numbers differ by the skipped empty decode).
         want, _ = game.step_seated(params_game, at(state, t).game, AgentRows(action[t]),
-                                   opp_action, seat)
+                                   opp_action, jnp.asarray(seat, jnp.int32))
         for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(at(state2, t).game)):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # The opponent's memory restarts with each episode.

@@ -230,11 +230,13 @@ def test_batched_reset_resets_only_finished_games():
 def test_step_seated_issues_player_0_first_whoever_sits_there(p8):
     """`step_seated`: the learner on seat 0 is `step(learner, opponent)`, on seat 1
     `step(opponent, learner)`, for an opponent sending rows (self-play order) and one sending a
-    bot list; a vmapped batch mixing both seats plays each game as its own seat does."""
+    bot list, with the seat traced (the same games) or a Python int (the same leaves); a
+    vmapped batch mixing both seats plays each game as its own seat does."""
     n = p8.num_slots
     state0 = game.init(p8)
     keys = jax.random.split(jax.random.PRNGKey(3), 40)
-    seated = jax.jit(game.step_seated)
+    seated = jax.jit(game.step_seated)  # the seat traced
+    static_seat = jax.jit(game.step_seated, static_argnums=4)
     plain = jax.jit(game.step)
 
     def bot_list(state, player):
@@ -253,8 +255,12 @@ def test_step_seated_issues_player_0_first_whoever_sits_there(p8):
             cells = p8.padded_height * p8.padded_width
             learner, rows_opp = uniform_rows(k1, cells), uniform_rows(k2, cells)
             opp = rows_opp if seat == 0 else bot_list(s_seated, 0)
-            s_seated, i_seated = seated(p8, s_seated, learner, opp, seat)
             a = (learner, opp) if seat == 0 else (opp, learner)
+            # A Python int seat (a fixed-seat env's) is `step` in seat order, leaf for leaf.
+            for x, y in zip(jax.tree.leaves(static_seat(p8, s_seated, learner, opp, seat)),
+                            jax.tree.leaves(plain(p8, s_seated, *a))):
+                np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+            s_seated, i_seated = seated(p8, s_seated, learner, opp, seat)
             s_plain, i_plain = plain(p8, s_plain, *a)
             assert first_difference(canonical_from_jax(s_plain, p8),
                                     canonical_from_jax(s_seated, p8)) is None
