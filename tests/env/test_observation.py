@@ -177,8 +177,22 @@ def test_observe_matches_reference(map_path):
     """Both players and every option combination (one combination per snapshot, in rotation)
     on snapshots of a random game every 7 cycles, where units have every kind of pending
     action."""
-    states = _random_states(map_path, None, 0, 420, 7)
     params = H.params_for(map_path)
+    # The snapshots must show pending moves, harvests, returns and produces (and attacks on the
+    # small map, where the random players meet); random games reach them by chance, so further
+    # seeds are played (every snapshot checked) until they have.
+    expect = {MOVE, 2, 3, PRODUCE} | ({ATTACK} if map_path == MAP8 else set())
+    seen_actions = set()
+    for seed in range(4):
+        seen_actions |= _check_snapshots(map_path, params, _random_states(map_path, None, seed,
+                                                                          420, 7))
+        if expect <= seen_actions:
+            break
+    assert expect <= seen_actions, seen_actions
+
+
+def _check_snapshots(map_path, params, states):
+    """`test_observe_matches_reference` on `states`; returns the pending action types seen."""
     seen_actions = set()
     for i, state in enumerate(states):
         opts = OPTIONS[i % len(OPTIONS)]
@@ -196,10 +210,7 @@ def test_observe_matches_reference(map_path):
                                      f"{names[k]}: jax={ours[y, x, k]} ref={ref[y, x, k]}")
         s = jax.tree.map(np.asarray, state)
         seen_actions |= set(s.action_type[s.alive & s.busy].tolist())
-    # The snapshots had pending moves, harvests, returns and produces (and attacks on the small
-    # map, where the random players meet).
-    expect = {MOVE, 2, 3, PRODUCE} | ({ATTACK} if map_path == MAP8 else set())
-    assert expect <= seen_actions, seen_actions
+    return seen_actions
 
 
 @pytest.mark.parametrize("encoding", ["standard", "extended"])
