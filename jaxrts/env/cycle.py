@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxrts.env import rules
-from jaxrts.env.batching import batch_max
+from jaxrts.env.batching import batch_any, batch_max
 from jaxrts.env.state import (ATTACK, HARVEST, MOVE, NONE, PRODUCE, RETURN, GameParams,
                               GameState)
 
@@ -120,15 +120,42 @@ def cycle(params: GameParams, state: GameState):
     state = state.replace(busy=state.busy & ~waits)
     spawnable = ~state.alive
     seq = state.action_seq  # nothing is issued during the cycle
+    trips = batch_max(jnp.sum(ready))
+    no_overflow = jnp.zeros((), bool)
+    # The next ready action in insertion order by one plain `min` over `rel_seq << slot_bits |
+    # slot` (sequence numbers are distinct; a variadic argmin reduce costs about twice as much
+    # on XLA:CPU, and the keys above the last one taken need no "done" mask to update), where
+    # the ready set's sequence numbers, rebased on their minimum, leave room for the slot bits
+    # across the batch; else the argmin, taken by a real `cond` (the predicate is batch-wide).
+    n = params.num_slots
+    slot_bits = max(1, (n - 1).bit_length())
+    base = jnp.min(jnp.where(ready, seq, _BIG))
+    rel = jnp.where(ready, seq - base, 0)
+    fits = ~batch_any(jnp.any(rel >= (_BIG >> slot_bits)))
+    key = jnp.where(ready, (rel << slot_bits) | jnp.arange(n, dtype=jnp.int32), _BIG)
 
-    def body(_, carry):
-        state, remaining, spawnable, overflow = carry
-        s = jnp.argmin(jnp.where(remaining, seq, _BIG))
-        active = remaining[s]  # False once this game has run its ready set (batched loops)
-        remaining = remaining.at[s].set(False)
-        state, spawnable, full = _execute(params, state, s, spawnable, active)
-        return state, remaining, spawnable, overflow | full
+    def by_key(state):
+        def body(_, carry):
+            state, last, spawnable, overflow = carry
+            nxt = jnp.min(jnp.where(key > last, key, _BIG))
+            active = nxt < _BIG  # False once this game has run its ready set (batched loops)
+            s = jnp.where(active, nxt & ((1 << slot_bits) - 1), 0)
+            state, spawnable, full = _execute(params, state, s, spawnable, active)
+            return state, nxt, spawnable, overflow | full
 
-    state, _, _, overflow = jax.lax.fori_loop(0, batch_max(jnp.sum(ready)), body,
-                                              (state, ready, spawnable, jnp.zeros((), bool)))
-    return state, overflow
+        out = jax.lax.fori_loop(0, trips, body, (state, jnp.int32(-1), spawnable, no_overflow))
+        return out[0], out[3]
+
+    def by_argmin(state):
+        def body(_, carry):
+            state, remaining, spawnable, overflow = carry
+            s = jnp.argmin(jnp.where(remaining, seq, _BIG))
+            active = remaining[s]
+            remaining = remaining.at[s].set(False)
+            state, spawnable, full = _execute(params, state, s, spawnable, active)
+            return state, remaining, spawnable, overflow | full
+
+        out = jax.lax.fori_loop(0, trips, body, (state, ready, spawnable, no_overflow))
+        return out[0], out[3]
+
+    return jax.lax.cond(fits, by_key, by_argmin, state)

@@ -294,3 +294,43 @@ def test_a_decode_order_beyond_int32_is_a_clear_error_and_fewer_slots_fit():
     with pytest.raises(ValueError, match="too large for the decode order.*max_units"):
         trace(load_map("maps/4x4/base4x4.xml", pad_to=(128, 256)))
     trace(load_map("maps/4x4/base4x4.xml", pad_to=(128, 256), max_units=64))
+
+
+def test_cycle_order_is_the_same_when_sequence_numbers_are_far_apart(p8):
+    """The cycle runs its ready set by a packed `(rebased seq, slot)` key while the sequence
+    numbers' span leaves room for the slot bits, else by an argmin: on states of a random game,
+    the same states with the later half of the pending sequence numbers pushed 2^30 up (same
+    insertion order, span too wide to pack) cycle to the same result."""
+    from jaxrts.env import cycle as cycle_lib
+    from jaxrts.env.masks import action_masks, random_valid_rows
+
+    run = jax.jit(lambda s: cycle_lib.cycle(p8, s))
+
+    @jax.jit
+    def play(key, s):
+        k0, k1 = jax.random.split(key)
+        rows = [AgentRows(random_valid_rows(k, *action_masks(p8, s, p)))
+                for k, p in ((k0, 0), (k1, 1))]
+        return game.step_and_reset(p8, s, *rows)[0]
+
+    state = game.init(p8)
+    key = jax.random.PRNGKey(7)
+    compared = 0
+    for t in range(150):
+        key, k = jax.random.split(key)
+        state = play(k, state)
+        seq = np.asarray(state.action_seq)
+        busy = np.asarray(state.busy & state.alive)
+        if t % 3 or busy.sum() < 2:
+            continue
+        far = busy & (seq > np.median(seq[busy]))
+        spread = state.replace(action_seq=jnp.asarray(np.where(far, seq + 2 ** 30, seq),
+                                                      jnp.int32))
+        (a, ofa), (b, ofb) = run(state), run(spread)
+        for name in a.__dataclass_fields__:
+            if name != "action_seq":
+                np.testing.assert_array_equal(np.asarray(getattr(a, name)),
+                                              np.asarray(getattr(b, name)), err_msg=name)
+        assert bool(ofa) == bool(ofb)
+        compared += 1
+    assert compared >= 20
