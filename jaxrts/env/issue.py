@@ -306,7 +306,6 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
     if action.fill:
         return _issue_fill(params, state, player, action, trace)
     n = params.num_slots
-    capacity = action.unit.shape[0]
     unit = action.unit.astype(jnp.int32)
     safe_unit = jnp.clip(unit, 0, n - 1)
     act = Act(action_type=action.action_type.astype(jnp.int32),
@@ -389,9 +388,14 @@ def issue_action_list(params: GameParams, state: GameState, player, action: Acti
         return state, trace, e_pos, e_cost
 
     # Trip count: up to the last used entry of the list.
-    used = batch_max(jnp.where(unit >= 0, jnp.arange(capacity) + 1, 0).max())
+    used = _entries_to_visit(unit)
     state, trace, _, _ = jax.lax.fori_loop(0, used, issue_one, (state, trace, e_pos0, e_cost0))
     return state, trace
+
+
+def _entries_to_visit(unit):
+    """A bot list's loop trip count: up to its last used entry, the batch's largest."""
+    return batch_max(jnp.where(unit >= 0, jnp.arange(unit.shape[0]) + 1, 0).max())
 
 
 def _issue_fill(params: GameParams, state: GameState, player, action: ActionList,
@@ -417,7 +421,7 @@ def _issue_fill(params: GameParams, state: GameState, player, action: ActionList
                 jnp.where(here, action.duration[i], duration),
                 count + jnp.any(here).astype(jnp.int32))
 
-    used = batch_max(jnp.where(unit >= 0, jnp.arange(unit.shape[0]) + 1, 0).max())
+    used = _entries_to_visit(unit)
     stored, seq, duration, count = jax.lax.fori_loop(
         0, used, body, (jnp.zeros((n,), bool), state.action_seq,
                         state.action_duration.astype(jnp.int32), jnp.int32(0)))
