@@ -84,6 +84,39 @@ def _word_add(words, pos, do):
     return words | jnp.where(do & (jnp.arange(words.shape[-1]) == pos >> 5), bit, jnp.uint32(0))
 
 
+def _target_code(target, unit_coord):
+    """A stored target coordinate (its int16) in 3 bits: its offset from the unit plus 3, or 7
+    for 0. `decode_row` puts a target within 3 cells of its unit or at -2**20, whose int16 is 0,
+    and a NONE's target is 0."""
+    offset = target.astype(jnp.int16).astype(jnp.int32) - unit_coord
+    return jnp.where((offset >= -3) & (offset <= 3), offset + 3, 7)
+
+
+def _pack_act(act: Act, ux, uy):
+    """A validated `Act` of a unit at (ux, uy), less its duration, in one int32 for the decoder's
+    stores: the type (0-5) in 3 bits, the direction (0-3: only a legal MOVE, HARVEST, RETURN or
+    PRODUCE has one, every other act has 0) in 2, the produced type's low 8 bits (the stored
+    int8) and the two targets' `_target_code`s."""
+    return (act.action_type | (act.direction << 3) | ((act.produce_type & 255) << 5)
+            | (_target_code(act.target_x, ux) << 13) | (_target_code(act.target_y, uy) << 16))
+
+
+def _unpack_act(word, ux, uy) -> Act:
+    """`_pack_act`'s act, its fields the values the state stores (int8/int16 once cast)."""
+    def target(code, coord):
+        return jnp.where(code == 7, 0, coord + code - 3)
+
+    return Act(action_type=word & 7, direction=(word >> 3) & 3, produce_type=(word >> 5) & 255,
+               target_x=target((word >> 13) & 7, ux), target_y=target((word >> 16) & 7, uy),
+               duration=jnp.zeros_like(word))
+
+
+def _put_where(stored, arr, value):
+    """`arr` with `value` (cast to its dtype) at the slots where `stored`: the stores of a whole
+    issue written at once, one select per field."""
+    return jnp.where(stored, jnp.asarray(value).astype(arr.dtype), arr)
+
+
 def stored_act(state: GameState) -> Act:
     """The pending assignment of every slot as an `Act`."""
     return Act(action_type=state.action_type.astype(jnp.int32),
@@ -183,9 +216,11 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
     `y*W + x` does); each row is decoded, and its reservation (valid or not: phantom
     reservations, C8) is tested against the accumulator of all pending reservations plus the
     rows accepted so far, with Java's asymmetric cost test (C9). An accepted row becomes its
-    validated action (NONE(ETA) if illegal on the pre-issue board) and is stored right away:
-    storing changes no unit, so later rows are judged on the same board, and the insertion order
-    is the decode order. A rejected row leaves its unit idle (NONE(1), not stored).
+    validated action (NONE(ETA) if illegal on the pre-issue board), to be stored with the
+    sequence number of its place in the decode order. Storing changes no unit, so every row is
+    judged on the pre-issue board: the loop keeps what it stores in a packed per-slot record and
+    the state's assignment fields are written once after it. A rejected row leaves its unit idle
+    (NONE(1), not stored).
 
     With two players the second is decoded on the state holding the first one's assignments
     (self-play, C11): its accumulator starts from the pending reservations plus the first
@@ -230,8 +265,12 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
     # C8/C11).
     words = jnp.zeros((-(-reservation_bitmap_size(params) // 32),), jnp.uint32)
 
+    # What the loop stores, packed so an accepted row costs three scatters instead of one per
+    # field (XLA:CPU runs every scatter as its own serial loop): the validated action in one
+    # word (`_pack_act`), `k + 1` (0: nothing stored; the sequence number is `next_seq + k`)
+    # and the ETA.
     def body(carry):
-        state, seen_first, seen_later, acc_first, acc_later, last = carry
+        packed, keys, durations, seen_first, seen_later, acc_first, acc_later, last = carry
         nxt = jnp.min(jnp.where(order > last, order, done))
         s = nxt & ((1 << slot_bits) - 1)
         k = nxt >> slot_bits
@@ -253,19 +292,35 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
         legal = rules.is_legal_units(params, state, units, act)
         duration = rules.eta(params, units.unit_type, act)
         final = rules.select_act(legal, act, rules.none_act(duration, act))
-        state = _store(params, state, s, final, state.next_seq + k, ok, duration)
+        idx = jnp.where(ok, s, n)
+        packed = packed.at[idx].set(_pack_act(final, units.x, units.y), mode="drop")
+        keys = keys.at[idx].set(k + 1, mode="drop")
+        durations = durations.at[idx].set(duration, mode="drop")
         reserve = ok & (pos >= 0)
         seen_first = _word_add(seen_first, pos, reserve & (phase == 0))
         seen_later = _word_add(seen_later, pos, reserve & ((phase > 0) | legal))
         added = jnp.where(ok, cost, 0)
         acc_first = acc_first + jnp.where(phase == 0, added, 0)
         acc_later = acc_later + jnp.where(phase == 0, jnp.where(legal, added, 0), added)
-        return state, seen_first, seen_later, acc_first, acc_later, nxt
+        return (packed, keys, durations, seen_first, seen_later, acc_first, acc_later, nxt)
 
     count = batch_max(sum(jnp.sum(mask) for mask in idle))
-    state = jax.lax.fori_loop(
+    zeros = jnp.zeros((n,), jnp.int32)
+    packed, keys, durations = jax.lax.fori_loop(
         0, count, lambda i, c: body(c),
-        (state, words, words, pending_cost, pending_cost, jnp.int32(-1)))[0]
+        (zeros, zeros, state.action_duration, words, words, pending_cost, pending_cost,
+         jnp.int32(-1)))[:3]
+    stored = keys > 0
+    final = _unpack_act(packed, state.x.astype(jnp.int32), state.y.astype(jnp.int32))
+    put = functools.partial(_put_where, stored)
+    state = state.replace(
+        busy=state.busy | stored, action_type=put(state.action_type, final.action_type),
+        action_dir=put(state.action_dir, final.direction),
+        action_produce_type=put(state.action_produce_type, final.produce_type),
+        action_target_x=put(state.action_target_x, final.target_x),
+        action_target_y=put(state.action_target_y, final.target_y),
+        action_start=put(state.action_start, state.time), action_duration=durations,
+        action_seq=put(state.action_seq, state.next_seq + keys - 1))
     # The reward trace, read off the stored assignments rather than written in the loop (fewer
     # scatters per unit): an idle unit either got its validated row stored now, or was dropped
     # (NONE(1), not stored). Only validity makes a stored NONE last longer than the agent's
@@ -426,9 +481,7 @@ def _issue_fill(params: GameParams, state: GameState, player, action: ActionList
         0, used, body, (jnp.zeros((n,), bool), state.action_seq,
                         state.action_duration.astype(jnp.int32), jnp.int32(0)))
 
-    def put(arr, value):
-        return jnp.where(stored, jnp.asarray(value).astype(arr.dtype), arr)
-
+    put = functools.partial(_put_where, stored)
     state = state.replace(
         busy=state.busy | stored, action_type=put(state.action_type, NONE),
         action_dir=put(state.action_dir, 0), action_produce_type=put(state.action_produce_type, 0),
