@@ -384,7 +384,11 @@ def _digit(bits, count):
 
 # Rows sampled in chunks of this many source cells per game (one chunk covers a typical game's
 # idle units; a game with more takes more trips, up to the batch's largest under `vmap_games`).
+# When no game of the batch has more than `SMALL_CHUNK` source cells (the opening of a game, a
+# player whose units are mostly busy), one chunk of that size is drawn instead: the draw costs
+# per row drawn, used or not.
 SAMPLE_CHUNK = 16
+SMALL_CHUNK = 4
 
 
 def _draw(w0, w1, w2, bits):
@@ -423,7 +427,8 @@ def random_valid_rows(key, cell_mask, source, bits=None):
     cost several engine steps, and a game has a handful of idle units): the source cells are
     found through a bitboard of `source` (the r-th one by popcounts, elementwise) and handled
     `SAMPLE_CHUNK` at a time, each chunk gathering its cells' mask rows and bits and scattering
-    the drawn rows to their cells. The trip count is the batch's largest under `vmap_games`.
+    the drawn rows to their cells. The trip count is the batch's largest under `vmap_games`; a
+    batch with at most `SMALL_CHUNK` source cells in every game draws one chunk of that size.
     The rows are those of sampling every cell with the same bits.
 
     Leading axes (e.g. both seats of a self-play observation: `source` `(2, Hp*Wp)`) are
@@ -437,15 +442,18 @@ def random_valid_rows(key, cell_mask, source, bits=None):
             bits = jax.vmap(lambda kk: jax.random.bits(kk, source.shape[-1:], _U))(
                 jax.random.split(key, n))
         rows = _random_valid_rows_flat(cell_mask.reshape((-1,) + cell_mask.shape[-1:]),
-                                       source.reshape(-1), bits.reshape(-1), SAMPLE_CHUNK * n)
+                                       source.reshape(-1), bits.reshape(-1), SAMPLE_CHUNK * n,
+                                       SMALL_CHUNK * n)
         return rows.reshape(lead + source.shape[-1:] + rows.shape[-1:])
     if bits is None:
         bits = jax.random.bits(key, source.shape, _U)
-    return _random_valid_rows_flat(cell_mask, source, bits, SAMPLE_CHUNK)
+    return _random_valid_rows_flat(cell_mask, source, bits, SAMPLE_CHUNK, SMALL_CHUNK)
 
 
-def _random_valid_rows_flat(cell_mask, source, bits, k: int):
-    """`random_valid_rows` of one flat set of cells, `k` source cells per loop trip."""
+def _random_valid_rows_flat(cell_mask, source, bits, k: int, small: int):
+    """`random_valid_rows` of one flat set of cells, `k` source cells per loop trip, or one trip
+    of `small` cells when the batch's largest count of source cells is at most `small` (a
+    batch-wide choice under `vmap_games`, so only one branch runs)."""
     cells = source.shape[-1]
     nwords = -(-cells // 32)
     src = jnp.pad(source.astype(_U), (0, nwords * 32 - cells)).reshape(nwords, 32)
@@ -456,9 +464,9 @@ def _random_valid_rows_flat(cell_mask, source, bits, k: int):
     excl = incl - pc
     total = incl[-1]
     packed_in = is_packed(cell_mask)
-    trips = (batch_max(total) + k - 1) // k
+    most = batch_max(total)
 
-    def body(j, packed):
+    def chunk(j, packed, k):
         r = j * k + jnp.arange(k, dtype=jnp.int32)
         w = jnp.minimum(jnp.sum(incl[None, :] <= r[:, None], axis=1), nwords - 1)
         bit = _select_bit(src_words[w], r - excl[w])
@@ -468,7 +476,13 @@ def _random_valid_rows_flat(cell_mask, source, bits, k: int):
         drawn = _draw(words[:, 0], words[:, 1], words[:, 2], bits[cell])
         return packed.at[jnp.where(r < total, cell, cells)].set(drawn, mode="drop")
 
-    packed = jax.lax.fori_loop(0, trips, body, jnp.zeros((cells,), _U))
+    def in_chunks(packed):
+        return jax.lax.fori_loop(0, (most + k - 1) // k, lambda j, p: chunk(j, p, k), packed)
+
+    empty = jnp.zeros((cells,), _U)
+    if small >= k:
+        return _unpack_rows(in_chunks(empty))
+    packed = jax.lax.cond(most <= small, lambda p: chunk(0, p, small), in_chunks, empty)
     return _unpack_rows(packed)
 
 

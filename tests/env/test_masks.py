@@ -521,6 +521,33 @@ def test_random_valid_rows_with_leading_axes_equal_the_vmap_over_them():
     assert (np.asarray(keyed) == np.asarray(split)).all()
 
 
+def test_random_valid_rows_draw_one_small_chunk_when_every_game_has_few_idle_units():
+    """Under `vmap_games` a batch whose games all have at most `SMALL_CHUNK` source cells draws
+    one small chunk; its rows are those of the chunked loop (forced here with `small=0`), and a
+    batch with one larger game takes the loop for every game with the same rows as each game
+    sampled alone."""
+    rng = np.random.default_rng(11)
+    games, cells = 8, 64
+    for most in (M.SMALL_CHUNK, M.SAMPLE_CHUNK + 3):
+        source = np.zeros((games, cells), bool)
+        for g in range(games):
+            count = most if g == 3 else rng.integers(0, M.SMALL_CHUNK + 1)
+            source[g, rng.choice(cells, count, replace=False)] = True
+        mask = M.pack_mask(jnp.asarray((rng.random((games, cells, 78)) < 0.3) & source[..., None]))
+        bits = jnp.asarray(rng.integers(0, 2 ** 32, (games, cells), dtype=np.uint32))
+        src = jnp.asarray(source)
+        batched = jax.jit(vmap_games(lambda m, s, b: M.random_valid_rows(None, m, s, b)))(
+            mask, src, bits)
+        looped = jax.jit(vmap_games(
+            lambda m, s, b: M._random_valid_rows_flat(m, s, b, M.SAMPLE_CHUNK, 0)))(mask, src, bits)
+        alone = np.stack([np.asarray(M.random_valid_rows(None, mask[g], src[g], bits[g]))
+                          for g in range(games)])
+        np.testing.assert_array_equal(np.asarray(batched), np.asarray(looped))
+        np.testing.assert_array_equal(np.asarray(batched), alone)
+        assert (np.asarray(batched)[~source] == 0).all()
+        assert (np.asarray(batched)[source] != 0).any()
+
+
 def test_masks_padded_equal_unpadded_and_batched():
     """A map padded into a larger grid has the same masks on the true board and zeros on the
     padding; a batch of maps of one padded size (vmap) gives each map's own masks."""
