@@ -1,21 +1,29 @@
 """A `gymnasium.vector.VectorEnv` with gym-microrts' interface, over the JAX environments.
 
-A MicroRTS-Py / CleanRL training script runs on jaxrts by changing its import:
+A MicroRTS-Py / CleanRL training script (written for gym-microrts 0.6.0 and stable-baselines3's
+`VecEnvWrapper`s) runs on jaxrts by changing its import:
 
     # from gym_microrts.envs.vec_env import MicroRTSGridModeVecEnv
     # from gym_microrts import microrts_ai
-    from jaxrts.env.gym_bridge import MicroRTSGridModeVecEnv, microrts_ai
+    from jaxrts.env.gym_bridge import LegacyMicroRTSGridModeVecEnv as MicroRTSGridModeVecEnv
+    from jaxrts.env.gym_bridge import microrts_ai
 
-The constructor takes gym-microrts 0.6.0's arguments; the action layout (`(num_envs, H*W*7)` or
-`(num_envs, H*W, 7)`, GridNet rows), `get_action_mask()` (`(num_envs, H*W, 78)`, and it sets
-`source_unit_mask`), the 27 observation planes and `info["raw_rewards"]` are gym's. Self-play
-envs come in pairs (env `2i` is player 0 of a game, `2i+1` player 1 of the same game), followed
-by one env per entry of `ai2s`, where the learner plays player 0 against that bot, as in gym.
+(its `gym.spaces` become `gymnasium.spaces`, and an `ai2s` bot that jaxrts has not ported, such
+as `coacAI`, is refused at construction, named). The constructor takes gym-microrts 0.6.0's
+arguments; the action layout (`(num_envs, H*W*7)` or `(num_envs, H*W, 7)`, GridNet rows),
+`get_action_mask()` (`(num_envs, H*W, 78)`, and it sets `source_unit_mask`), the 27 observation
+planes and `info["raw_rewards"]` are gym's. Self-play envs come in pairs (env `2i` is player 0 of
+a game, `2i+1` player 1 of the same game), followed by one env per entry of `ai2s`, where the
+learner plays player 0 against that bot, as in gym.
 
-Two step APIs: gymnasium's (default; `reset() -> (obs, infos)`, `step() -> (obs, rewards,
-terminations, truncations, infos)`, same-step autoreset with `infos["final_obs"]`) and, with
-`legacy_api=True`, gym-microrts' own (`reset() -> obs`, `step() -> (obs, reward, done, infos)`
-with a list of per-env dicts). Differences from gym-microrts 0.6.0 (see docs/FIDELITY.md): player
+Two APIs: gymnasium's `VectorEnv` (`MicroRTSGridModeVecEnv`; `reset() -> (obs, infos)`,
+`step() -> (obs, rewards, terminations, truncations, infos)`, same-step autoreset with
+`infos["final_obs"]`, batched `observation_space` / `action_space`) and gym-microrts' own
+(`LegacyMicroRTSGridModeVecEnv`, or `legacy_api=True`): `reset() -> obs`, `step()` and
+`step_async()` + `step_wait()` `-> (obs, reward, done, infos)` with a list of per-env dicts,
+per-env `observation_space` / `action_space`, `rfs` (the reward functions' names, which
+MicroRTS-Py's `MicroRTSStatsRecorder` reads) and the `getattr_depth_check` that
+stable-baselines3's `VecEnvWrapper` calls on the env it wraps. Differences from gym-microrts 0.6.0 (see docs/FIDELITY.md): player
 1's observation is from its own point of view (0.6.0 does not flip the owner planes), and
 `raw_rewards` follow jaxrts' reward functions, which equal Java's on the five shaping components.
 """
@@ -153,6 +161,10 @@ class MicroRTSGridModeVecEnv(gymnasium.vector.VectorEnv):
             raise ValueError(f"reward_weight must have {len(GYM_REWARD_NAMES)} (gym-microrts) or "
                              f"{n9} (jaxrts) entries, got shape {weight.shape}")
         self.reward_weight = weight
+        # The reward functions' names, one per raw reward (gym-microrts holds the Java objects,
+        # whose names MicroRTS-Py's stats recorder reads with `str(rf)`).
+        self.rfs = (tuple(n + "RewardFunction" for n in GYM_REWARD_NAMES)
+                    if weight.shape == (len(GYM_REWARD_NAMES),) else rewards_lib.COMPONENT_NAMES)
 
         loaded = {p: load_map(p, max_cycles=self.max_steps) for p in dict.fromkeys(map_paths)}
         sizes = {(int(p.height), int(p.width), p.padded_height, p.padded_width, p.num_slots)
@@ -195,6 +207,7 @@ class MicroRTSGridModeVecEnv(gymnasium.vector.VectorEnv):
         self._step_fn = jax.jit(self._step_all)
         self.source_unit_mask = None
         self._masks = None
+        self._pending = None  # actions given to step_async, stepped by step_wait
 
     # -- spaces --------------------------------------------------------------------------------
     def _build_spaces(self):
@@ -209,6 +222,9 @@ class MicroRTSGridModeVecEnv(gymnasium.vector.VectorEnv):
             np.array([self.action_space_dims] * self._cells).flatten())
         self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space,
                                                                self.num_envs)
+        if self.legacy_api:  # gym-microrts' spaces are those of one env
+            self.observation_space = self.single_observation_space
+            self.action_space = self.single_action_space
         self.action_plane_space = gymnasium.spaces.MultiDiscrete(self.action_space_dims)
 
     # -- the jitted batch ------------------------------------------------------------------------
@@ -336,6 +352,31 @@ class MicroRTSGridModeVecEnv(gymnasium.vector.VectorEnv):
             infos["_final_obs"] = done
         return planes, reward, term, trunc, infos
 
+    def step_async(self, actions):
+        """The first half of `step` in stable-baselines3's VecEnv protocol (gym-microrts has it):
+        the actions are checked now and stepped by `step_wait`."""
+        self._pending = self._check_actions(actions)
+
+    def step_wait(self):
+        if self._pending is None:
+            raise RuntimeError("step_wait() without step_async()")
+        actions, self._pending = self._pending, None
+        return self.step(actions)
+
+    def seed(self, seed: int | None = None):
+        """The key of the next `reset` (stable-baselines3's `VecEnv.seed`): one seed for the
+        batch, which is one program."""
+        if seed is not None:
+            self._key = jax.random.PRNGKey(seed)
+        return [seed] * self.num_envs
+
+    def getattr_depth_check(self, name: str, already_found: bool):
+        """What stable-baselines3's `VecEnvWrapper` asks the env it wraps (as gym-microrts
+        answers): this env's name where a wrapper above already has attribute `name` too."""
+        if already_found and hasattr(self, name):
+            return f"{type(self).__module__}.{type(self).__name__}"
+        return None
+
     def render(self, mode: str = "rgb_array"):
         if mode != "rgb_array":
             raise ValueError(f"render mode {mode!r}: only 'rgb_array' (no window here)")
@@ -349,3 +390,15 @@ class MicroRTSGridModeVecEnv(gymnasium.vector.VectorEnv):
 
     def close(self, **kwargs):
         self._state = None
+
+
+class LegacyMicroRTSGridModeVecEnv(MicroRTSGridModeVecEnv):
+    """`MicroRTSGridModeVecEnv` with gym-microrts 0.6.0's own API (`legacy_api=True`, see the
+    module doc): what an unmodified MicroRTS-Py / CleanRL script and stable-baselines3's
+    `VecEnvWrapper`s (`VecMonitor`, ...) drive, imported under the gym-microrts name."""
+
+    def __init__(self, *args, **kwargs):
+        if not kwargs.pop("legacy_api", True):
+            raise ValueError("LegacyMicroRTSGridModeVecEnv is the legacy API; for gymnasium's "
+                             "use MicroRTSGridModeVecEnv")
+        super().__init__(*args, legacy_api=True, **kwargs)

@@ -64,6 +64,125 @@ def test_gym_interface_shapes_and_apis():
     assert isinstance(infos, list) and infos[0]["raw_rewards"].shape == (6,)
 
 
+class _VecEnvWrapper:
+    """stable-baselines3's `VecEnvWrapper` protocol, as its 2.x source has it (the package needs
+    torch, which this project does not install): the spaces and `num_envs` read off the wrapped
+    env at construction, `step` = `step_async` + `step_wait`, and every other attribute forwarded
+    down after a `getattr_depth_check` of the wrapped env."""
+
+    def __init__(self, venv):
+        self.venv = venv
+        self.num_envs = venv.num_envs
+        self.observation_space = venv.observation_space
+        self.action_space = venv.action_space
+
+    def step_async(self, actions):
+        self.venv.step_async(actions)
+
+    def step(self, actions):
+        self.step_async(actions)
+        return self.step_wait()
+
+    def getattr_depth_check(self, name, already_found):
+        mine = name in self.__dict__ or hasattr(type(self), name)
+        if mine and already_found:
+            return f"{type(self).__module__}.{type(self).__name__}"
+        return self.venv.getattr_depth_check(name, already_found or mine)
+
+    def __getattr__(self, name):
+        if name.startswith("__") or name == "venv":
+            raise AttributeError(name)
+        if self.getattr_depth_check(name, already_found=False) is not None:
+            raise AttributeError(f"{name} is shadowed")
+        return getattr(self.venv, name)
+
+
+class _StatsRecorder(_VecEnvWrapper):
+    """MicroRTS-Py's `MicroRTSStatsRecorder` as its ppo_gridnet.py uses it: per env, the raw
+    rewards of the episode summed at its end, named by `str(rf) for rf in self.rfs`."""
+
+    def reset(self):
+        obs = self.venv.reset()
+        self.raw = [[] for _ in range(self.num_envs)]
+        return obs
+
+    def step_wait(self):
+        obs, rews, dones, infos = self.venv.step_wait()
+        infos = [dict(i) for i in infos]
+        for i in range(len(dones)):
+            self.raw[i].append(infos[i]["raw_rewards"])
+            if dones[i]:
+                infos[i]["microrts_stats"] = dict(zip([str(rf) for rf in self.rfs],
+                                                      np.array(self.raw[i]).sum(0)))
+                self.raw[i] = []
+        return obs, rews, dones, infos
+
+
+class _Monitor(_VecEnvWrapper):
+    """stable-baselines3's `VecMonitor`: `info["episode"]` (return, length) at each episode end."""
+
+    def reset(self):
+        obs = self.venv.reset()
+        self.ret = np.zeros(self.num_envs)
+        self.len = np.zeros(self.num_envs, int)
+        return obs
+
+    def step_wait(self):
+        obs, rews, dones, infos = self.venv.step_wait()
+        self.ret += rews
+        self.len += 1
+        infos = list(infos)
+        for i in np.flatnonzero(dones):
+            infos[i] = dict(infos[i], episode={"r": self.ret[i], "l": int(self.len[i])})
+            self.ret[i], self.len[i] = 0, 0
+        return obs, rews, dones, infos
+
+
+def test_legacy_env_under_stable_baselines3_style_wrappers_as_cleanrl_drives_it():
+    """`LegacyMicroRTSGridModeVecEnv` imported as gym-microrts' class, wrapped and driven the way
+    MicroRTS-Py's ppo_gridnet.py does: per-env spaces, `reset() -> obs`, `get_action_mask()`,
+    flat actions through `step_async`/`step_wait`, the episode stats of both wrappers."""
+    from gymnasium.spaces import MultiDiscrete
+
+    from jaxrts.env.gym_bridge import LegacyMicroRTSGridModeVecEnv as GymEnv
+    from jaxrts.env.gym_bridge import microrts_ai
+
+    weight = np.array([10.0, 1.0, 1.0, 0.2, 1.0, 4.0])
+    envs = GymEnv(num_selfplay_envs=2, num_bot_envs=2, max_steps=30, render_theme=2,
+                  ai2s=[microrts_ai.workerRushAI, microrts_ai.passiveAI], map_paths=[MAP8],
+                  reward_weight=weight)
+    envs = _Monitor(_StatsRecorder(envs))
+    assert isinstance(envs.action_space, MultiDiscrete)
+    h, w, c = envs.observation_space.shape
+    assert (h, w, c) == (8, 8, 27) and envs.action_space.nvec.shape == (h * w * 7,)
+    assert envs.action_plane_space.nvec.sum() == 78 and envs.num_envs == 4
+    envs.seed(3)
+    obs = envs.reset()
+    assert obs.shape == (4, h, w, c)
+    rng = np.random.default_rng(3)
+    episodes = []
+    for t in range(31):
+        mask = envs.get_action_mask()
+        assert mask.shape == (4, h * w, envs.action_plane_space.nvec.sum())
+        obs, rews, dones, infos = envs.step(sample(rng, mask).reshape(envs.num_envs, -1))
+        assert obs.shape == (4, h, w, c) and rews.shape == (4,) and dones.shape == (4,)
+        episodes += [(t, i, info) for i, info in enumerate(infos) if "episode" in info]
+    # Every env's 30-step episode ended at step 29, with both wrappers' stats.
+    assert [(t, i) for t, i, _ in episodes] == [(29, i) for i in range(4)]
+    for _, _, info in episodes:
+        stats = info["microrts_stats"]
+        assert list(stats) == [n + "RewardFunction" for n in gym_bridge.GYM_REWARD_NAMES]
+        assert info["episode"]["l"] == 30
+        np.testing.assert_allclose(info["episode"]["r"], np.array(list(stats.values())) @ weight,
+                                   rtol=1e-5)
+    # Some shaping reward was earned (workers gather under random actions on this map).
+    assert sum(info["microrts_stats"]["ResourceGatherRewardFunction"] for *_, info in episodes) > 0
+    with pytest.raises(RuntimeError, match="step_wait"):
+        envs.venv.venv.step_wait()
+    with pytest.raises(ValueError, match="legacy API"):
+        GymEnv(num_selfplay_envs=2, map_paths=[MAP8], legacy_api=False)
+
+
 def test_gym_reward_matrix_sums_the_right_components():
     m = gym_reward_matrix()
     names = gym_bridge.rewards_lib.COMPONENT_NAMES
