@@ -10,7 +10,9 @@ maps of one padded size (`jaxrts.env.maps.stack_params` + a vmap over params). T
 `step` resets finished games itself; the observation it returns is then the new game's first one
 and `info["final_observation"]` holds the terminal one (the value a truncated episode bootstraps
 from), `info["final_state"]` the game state it was observed on (the post-cycle state, before
-the reset; equal to the new state on steps that end nothing). For speed, batch with `jaxrts.env.batching.vmap_games` rather than a plain `jax.vmap`: the
+the reset; equal to the new state on steps that end nothing). `info["raw_rewards"]` holds the 9
+reward components of each acting player, `info["cost_reward"]` the cost head's reward (the change
+of the military score, `rewards.cost_reward`). For speed, batch with `jaxrts.env.batching.vmap_games` rather than a plain `jax.vmap`: the
 results are identical, but the engine's loops then run to the batch's longest instead of
 selecting whole states per iteration.
 
@@ -173,8 +175,11 @@ class SelfPlayEnv:
         length = state.episode_length + 1
         game_end = game
         game, obs = _auto_reset(params, game, final_obs, done, self.observe)
-        info = {"raw_rewards": raw, "final_observation": final_obs, "final_state": game_end,
-                "winner": step_info.winner, "episode_length": length, "step_info": step_info}
+        cost = jnp.stack([rewards_lib.cost_reward(params.game, prev, game_end, p,
+                                                  state.episode_length == 0) for p in (0, 1)])
+        info = {"raw_rewards": raw, "cost_reward": cost, "final_observation": final_obs,
+                "final_state": game_end, "winner": step_info.winner, "episode_length": length,
+                "step_info": step_info}
         new_state = SelfPlayState(game=game, episode_length=jnp.where(done, 0, length))
         return obs, new_state, reward, step_info.terminated, step_info.truncated, info
 
@@ -269,6 +274,8 @@ class SingleAgentEnv:
                                 lambda p, g: self.observe(p, g, seat if fixed else next_seat))
         opp_state = _select(done, self.opponent_init(params.game), opp_state)
         info = {"raw_rewards": raw, "final_observation": final_obs, "final_state": game_end,
+                "cost_reward": rewards_lib.cost_reward(params.game, prev, game_end, seat,
+                                                       state.episode_length == 0),
                 "winner": step_info.winner, "learner_seat": state.learner_seat,
                 "episode_length": length,
                 "step_info": step_info}

@@ -135,7 +135,17 @@ def military_score(params: GameParams, state: GameState, player):
     return ((own - opp) / (own + opp + 1.0)).astype(jnp.float32)
 
 
+def cost_reward(params: GameParams, prev_state: GameState, state: GameState, player,
+                episode_start):
+    """The cost head's per-step reward (Table 9.3's note): `s_t - s_{t-1}` of `military_score`
+    from the state before the step to the state after it (before any auto-reset), with
+    `s_{t-1} = 0` on an episode's first step (`episode_start`), so an episode's cost rewards sum
+    to the score it ends on. float32 scalar."""
+    before = jnp.where(episode_start, jnp.float32(0.0), military_score(params, prev_state, player))
+    return military_score(params, state, player) - before
+
+
 __all__ = ["ATTACK_REWARD", "COMPONENT_NAMES", "DEFAULT_WEIGHTS", "GATHER_MODES",
            "NUM_COMPONENTS", "PRODUCE_BARRACKS", "PRODUCE_BASE", "PRODUCE_HEAVY", "PRODUCE_LIGHT",
            "PRODUCE_RANGED", "PRODUCE_WORKER", "RESOURCE_GATHER", "RewardConfig", "WIN_DRAW_LOSS",
-           "delivered_resources", "military_score", "reward_components"]
+           "cost_reward", "delivered_resources", "military_score", "reward_components"]

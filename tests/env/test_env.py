@@ -113,6 +113,32 @@ def test_selfplay_shapes_rewards_and_auto_reset(p8):
         np.testing.assert_allclose(np.asarray(info["raw_rewards"][t, p]), np.asarray(want))
 
 
+@pytest.mark.parametrize("two_seats", [True, False], ids=["selfplay", "single-p1"])
+def test_cost_reward_is_the_change_of_the_military_score_from_0_each_episode(two_seats):
+    """`info["cost_reward"]` (Table 9.3's cost head): the military score after the step minus the
+    score before it, the one before an episode's first step counted 0, across auto-resets. On
+    this map the start is not balanced (score 0.089 for player 0), so a first step that
+    subtracted the initial score would differ."""
+    g = load_map("maps/4x4/baseTwoWorkers4x4.xml").replace(max_cycles=jnp.asarray(25, jnp.int32))
+    assert float(rewards_lib.military_score(g, game.init(g), 0)) > 0.05
+    env = (env_lib.SelfPlayEnv() if two_seats
+           else env_lib.SingleAgentEnv(opponent=rows_opponent, seat="p1",
+                                       opponent_init=lambda _: jnp.int32(0)))
+    params = env_lib.make_params(g)
+    out = rollout(env, params, jax.random.PRNGKey(5), 60)
+    _, _, _, _, term, trunc, info, _, _ = out
+    seats = (0, 1) if two_seats else (1,)
+    score = jax.jit(jax.vmap(lambda s, p: rewards_lib.military_score(g, s, p), (0, None)))
+    cost = np.asarray(info["cost_reward"]).reshape(60, len(seats))
+    done = np.asarray(term | trunc)
+    assert done.sum() >= 2
+    for j, p in enumerate(seats):
+        after = np.asarray(score(info["final_state"], p))
+        before = np.concatenate([[0.0], np.where(done[:-1], 0.0, after[:-1])])
+        np.testing.assert_allclose(cost[:, j], after - before, atol=1e-6)
+    assert np.abs(cost).max() > 0
+
+
 def test_observations_are_each_seats_own(p8):
     env = env_lib.SelfPlayEnv()
     obs, state = env.reset(jax.random.PRNGKey(0), env_lib.make_params(p8))
