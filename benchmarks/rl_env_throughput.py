@@ -339,12 +339,13 @@ def write_report(path: Path, header: dict, jax_recs, java_recs) -> str:
                      f"{r['num_envs']} | 1 JVM | "
                      + (f"{rate:,.0f} | {rate / best_java[r['opponent']]:.2f}x |" if rate
                         else f"error: {r.get('error', '?')[:60]} | |"))
-    # The extended encoding and packed masks are compared with standard + bool masks on the same
-    # opponent, batch and device count.
-    std = {}
+    # The extended encoding is compared with the standard one of the same masks, packed masks
+    # with bool ones of the same encoding, on the same opponent, batch and device count.
+    rates = {}
     for r in jax_recs:
-        if "steps_per_s" in r and r["encoding"] == "standard" and r["masks"] == "bool":
-            std[(r["opponent"], r["num_envs"], r.get("devices", 1))] = r["steps_per_s"]
+        if "steps_per_s" in r:
+            rates[(r["encoding"], r["masks"], r["opponent"], r["num_envs"],
+                   r.get("devices", 1))] = r["steps_per_s"]
     for r in jax_recs:
         rate = r.get("steps_per_s")
         if not rate:
@@ -354,9 +355,11 @@ def write_report(path: Path, header: dict, jax_recs, java_recs) -> str:
             continue
         ratio = rate / best_java[r["opponent"]] if r["opponent"] in best_java else float("nan")
         extra = ""
-        base = (r["opponent"], r["num_envs"], r.get("devices", 1))
-        if (r["encoding"], r["masks"]) != ("standard", "bool") and base in std:
-            extra = f" ({rate / std[base]:.2f}x standard, bool masks)"
+        rest = (r["opponent"], r["num_envs"], r.get("devices", 1))
+        if r["encoding"] != "standard" and ("standard", r["masks"]) + rest in rates:
+            extra = f" ({rate / rates[('standard', r['masks']) + rest]:.2f}x standard)"
+        elif r["masks"] != "bool" and (r["encoding"], "bool") + rest in rates:
+            extra = f" ({rate / rates[(r['encoding'], 'bool') + rest]:.2f}x bool masks)"
         lines.append(f"| jaxrts | {r['encoding']} ({r['channels']} ch), {r['masks']} masks{extra} | "
                      f"{r['opponent']} | {r['num_envs']} | {r.get('devices', 1)} | {rate:,.0f} | "
                      f"{ratio:.1f}x |")
