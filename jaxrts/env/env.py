@@ -4,8 +4,10 @@ Both envs are stateless objects holding only static configuration (`EnvConfig`);
 that changes lives in the state pytree and everything per map in `EnvParams`, so a batch can mix
 maps of one padded size (`jaxrts.env.maps.stack_params` + a vmap over params). The API:
 
+    params = env.default_params  # or make_params(load_map(...), config)
     obs, state = env.reset(key, params)
     obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
+    env.observation_space(params), env.action_space(params)  # gymnasium spaces: shapes, dtypes
 
 `step` resets finished games itself; the observation it returns is then the new game's first one
 and `info["final_observation"]` holds the terminal one (the value a truncated episode bootstraps
@@ -27,8 +29,10 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Callable
 
+import gymnasium
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from jaxrts.env import game as game_lib
@@ -36,6 +40,7 @@ from jaxrts.env import masks as masks_lib
 from jaxrts.env import observation as obs_lib
 from jaxrts.env import rewards as rewards_lib
 from jaxrts.env.batching import batch_any
+from jaxrts.env.rules import ROW_HIGH
 from jaxrts.env.state import ROW_LEN, AgentRows, GameParams, GameState
 
 SEAT_MODES = ("p0", "p1", "alternate")
@@ -134,13 +139,59 @@ def _select(done, a, b):
     return jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)
 
 
+DEFAULT_MAP = "maps/16x16/basesWorkers16x16A.xml"
+
+
+class _EnvSpaces:
+    """gymnax's `Environment` extras for both envs: `default_params` and the spaces of one env's
+    observation and action for given params (gymnasium spaces: shapes, dtypes and bounds; a
+    valid action depends on the masks, so sample one with `masks.random_valid_rows`, not the
+    action space)."""
+
+    num_players: int
+    config: EnvConfig
+
+    @property
+    def default_params(self) -> EnvParams:
+        """basesWorkers16x16A, the thesis's main map (Table 6.1's cycle cap), with the config's
+        reward weights."""
+        from jaxrts.env.maps import load_map
+
+        return make_params(load_map(DEFAULT_MAP), self.config)
+
+    def _lead(self) -> tuple[int, ...]:
+        return (2,) if self.num_players == 2 else ()
+
+    def observation_space(self, params: EnvParams) -> gymnasium.spaces.Dict:
+        """The `Observation` fields' spaces (a leading 2 in self-play): the planes (uint8 one-hot,
+        or float32 for the extended encoding), the cell masks (bool, or 3 uint32 words per cell
+        with `packed_masks`) and the source mask."""
+        g = params.game
+        lead, cells = self._lead(), g.padded_height * g.padded_width
+        grid = lead + (g.padded_height, g.padded_width, self.config.num_channels)
+        planes = (gymnasium.spaces.Box(0, 1, grid, np.uint8) if self.config.encoding == "standard"
+                  else gymnasium.spaces.Box(-np.inf, np.inf, grid, np.float32))
+        mask = (gymnasium.spaces.Box(0, 2**32 - 1, lead + (cells, masks_lib.PACKED_WORDS), np.uint32)
+                if self.config.packed_masks
+                else gymnasium.spaces.Box(0, 1, lead + (cells, masks_lib.MASK_LEN), np.bool_))
+        return gymnasium.spaces.Dict({"planes": planes, "action_mask": mask,
+                                      "source_mask": gymnasium.spaces.Box(0, 1, lead + (cells,),
+                                                                          np.bool_)})
+
+    def action_space(self, params: EnvParams) -> gymnasium.spaces.MultiDiscrete:
+        """GridNet rows: per cell the 7 components' option counts (a leading 2 in self-play)."""
+        g = params.game
+        shape = self._lead() + (g.padded_height * g.padded_width, ROW_LEN)
+        return gymnasium.spaces.MultiDiscrete(np.broadcast_to(np.asarray(ROW_HIGH), shape).copy())
+
+
 @struct.dataclass
 class SelfPlayState:
     game: GameState
     episode_length: jnp.ndarray  # () int32, steps of the running episode
 
 
-class SelfPlayEnv:
+class SelfPlayEnv(_EnvSpaces):
     """Two seats, both acting (the learner plays both, or two policies share one env).
     Observations, actions, rewards and `raw_rewards` have a leading axis of 2 (player 0 first)."""
 
@@ -207,7 +258,7 @@ class SingleAgentState:
     episode_length: jnp.ndarray  # () int32
 
 
-class SingleAgentEnv:
+class SingleAgentEnv(_EnvSpaces):
     """The learner on one seat against `opponent`, a pure policy (a scripted bot of
     `jaxrts.agents` or a frozen network) whose memory travels in the env state.
 

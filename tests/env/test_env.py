@@ -139,6 +139,33 @@ def test_cost_reward_is_the_change_of_the_military_score_from_0_each_episode(two
     assert np.abs(cost).max() > 0
 
 
+@pytest.mark.parametrize("config", [env_lib.EnvConfig(),
+                                    env_lib.EnvConfig(encoding="extended", packed_masks=True)],
+                         ids=["standard-bool", "extended-packed"])
+def test_spaces_and_default_params_describe_what_reset_returns(config):
+    """gymnax's `default_params`, `observation_space(params)` and `action_space(params)`: the
+    shapes and dtypes of what `reset` returns, for both envs, and rows sampled from the masks lie
+    in the action space."""
+    for env in (env_lib.SelfPlayEnv(config),
+                env_lib.SingleAgentEnv(config, opponent=list_opponent, seat="p1",
+                                       opponent_init=lambda _: ())):
+        params = env.default_params
+        assert (int(params.game.width), int(params.game.height)) == (16, 16)
+        obs, _ = jax.jit(env.reset)(jax.random.PRNGKey(0), params)
+        space = env.observation_space(params)
+        for name in ("planes", "action_mask", "source_mask"):
+            value = np.asarray(getattr(obs, name))
+            assert space[name].shape == value.shape and space[name].dtype == value.dtype, name
+            assert space[name].contains(value), name
+        lead = (2,) if env.num_players == 2 else ()
+        masks = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[len(lead):]), obs)
+        rows = jax.vmap(policy)(jax.random.split(jax.random.PRNGKey(1), masks.planes.shape[0]),
+                                masks)
+        rows = np.asarray(rows).reshape(lead + rows.shape[1:]).astype(np.int64)
+        assert env.action_space(params).contains(rows)
+        assert not env.action_space(params).contains(rows + 49)
+
+
 def test_observations_are_each_seats_own(p8):
     env = env_lib.SelfPlayEnv()
     obs, state = env.reset(jax.random.PRNGKey(0), env_lib.make_params(p8))
