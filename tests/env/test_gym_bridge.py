@@ -1,5 +1,5 @@
 """The gymnasium bridge (jaxrts/env/gym_bridge.py): gym-microrts' interface over the JAX envs,
-and, against Java's own `JNIGridnetVecClient`, the same observations, masks, raw rewards and
+and, against Java's own `JNIGridnetVecClient` (self-play and bot envs), the same observations, masks, raw rewards and
 dones for the same actions."""
 
 from __future__ import annotations
@@ -236,9 +236,10 @@ def test_bad_arguments_are_named():
 
 @pytest.mark.java
 def test_same_as_java_vec_client(java):
-    """Self-play pairs stepped with the same masked random actions in the bridge and in Java's
-    `JNIGridnetVecClient` (as gym-microrts drives it): player 0's observation planes, both
-    players' masks, the shaping raw rewards and the dones agree every step."""
+    """A self-play pair and two bot envs (the learner on player 0 against PassiveAI and against
+    WorkerRush) stepped with the same masked random actions in the bridge and in Java's
+    `JNIGridnetVecClient` (as gym-microrts drives it): player 0's observation planes, the
+    learners' masks, the shaping raw rewards and the dones agree every step."""
     import jpype
     from jpype.types import JArray, JInt
 
@@ -254,10 +255,15 @@ def test_same_as_java_vec_client(java):
                                           "ProduceCombatUnitRewardFunction")])
     Client = jpype.JClass("tests.JNIGridnetVecClient")
     AI = jpype.JClass("ai.core.AI")
-    client = Client(2, 0, 200, rfs, str(root), ["maps/8x8/basesWorkers8x8A.xml"] * 2,
-                    JArray(AI)([]), J.UnitTypeTable(), False)
-    client.reset([0, 0])
-    env = MicroRTSGridModeVecEnv(num_selfplay_envs=2, max_steps=200, map_paths=[MAP8])
+    utt = J.UnitTypeTable()
+    bots = [jpype.JClass("ai.PassiveAI")(utt), jpype.JClass("ai.abstraction.WorkerRush")(utt)]
+    n = 4
+    client = Client(2, 2, 200, rfs, str(root), ["maps/8x8/basesWorkers8x8A.xml"] * n,
+                    JArray(AI)(bots), utt, False)
+    client.reset([0] * n)
+    env = MicroRTSGridModeVecEnv(num_selfplay_envs=2, num_bot_envs=2, max_steps=200,
+                                 map_paths=[MAP8], ai2s=[gym_bridge.microrts_ai.passiveAI,
+                                                         gym_bridge.microrts_ai.workerRushAI])
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(4)
     num_planes = [5, 5, 3, 8, 6]
@@ -271,23 +277,28 @@ def test_same_as_java_vec_client(java):
         return planes.reshape(8, 8, -1)
 
     java_obs = None
+    p0 = [0, 2, 3]  # the envs observed by player 0: the pair's first seat and the bot envs
     for t in range(150):
         jm = np.array(client.getMasks(0))
-        java_mask = jm[..., 1:].reshape(2, 64, 78)
+        java_mask = jm[..., 1:].reshape(n, 64, 78)
         np.testing.assert_array_equal(env.get_action_mask(), java_mask, err_msg=f"step {t}")
-        np.testing.assert_array_equal(env.source_unit_mask, jm[..., 0].reshape(2, 64))
+        np.testing.assert_array_equal(env.source_unit_mask, jm[..., 0].reshape(n, 64))
         if java_obs is not None:
-            np.testing.assert_array_equal(obs[0], java_obs[0], err_msg=f"step {t}: P0 planes")
+            for e in p0:
+                np.testing.assert_array_equal(obs[e], java_obs[e],
+                                              err_msg=f"step {t}: env {e} planes")
         a = sample(rng, java_mask)
         src = env.source_unit_mask
         java_actions = JArray(JArray(JArray(JInt)))([
             JArray(JArray(JInt))([JArray(JInt)(np.concatenate([[c], a[e, c]]).astype(np.int32))
-                                  for c in np.flatnonzero(src[e])]) for e in range(2)])
-        resp = client.gameStep(java_actions, [0, 0])
+                                  for c in np.flatnonzero(src[e])]) for e in range(n)])
+        resp = client.gameStep(java_actions, [0] * n)
         java_obs = [encode(np.array(o)) for o in resp.observation]
         obs, reward, term, trunc, infos = env.step(a)
         jr = np.array(resp.reward)
         # Shaping components (gather, worker, building, attack, combat) agree exactly.
         np.testing.assert_allclose(infos["raw_rewards"][:, 1:], jr[:, 1:], err_msg=f"step {t}")
         assert (term | trunc).tolist() == np.array(resp.done)[:, 0].astype(bool).tolist()
+    # The worker rush changed the board the learner sees (its workers left the base).
+    assert not np.array_equal(obs[3], env.reset(seed=0)[0][3])
     client.close()
