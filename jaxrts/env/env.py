@@ -14,9 +14,9 @@ and `info["final_observation"]` holds the terminal one (the value a truncated ep
 from), `info["final_state"]` the game state it was observed on (the post-cycle state, before
 the reset; equal to the new state on steps that end nothing). `info["raw_rewards"]` holds the 9
 reward components of each acting player, `info["cost_reward"]` the cost head's reward (the change
-of the military score, `rewards.cost_reward`). For speed, batch with `jaxrts.env.batching.vmap_games` rather than a plain `jax.vmap`: the
-results are identical, but the engine's loops then run to the batch's longest instead of
-selecting whole states per iteration.
+of the military score, `rewards.cost_reward`). For speed, batch with
+`jaxrts.env.batching.vmap_games` rather than a plain `jax.vmap`: the results are identical, but the
+engine's loops then run to the batch's longest instead of selecting whole states per iteration.
 
 Issue order (docs/FIDELITY.md): player 0 is issued first, whoever sits there. Both players decide
 on the pre-issue state; in self-play player 1's rows are decoded on the state holding player 0's
@@ -171,8 +171,8 @@ class _EnvSpaces:
         grid = lead + (g.padded_height, g.padded_width, self.config.num_channels)
         planes = (gymnasium.spaces.Box(0, 1, grid, np.uint8) if self.config.encoding == "standard"
                   else gymnasium.spaces.Box(-np.inf, np.inf, grid, np.float32))
-        mask = (gymnasium.spaces.Box(0, 2**32 - 1, lead + (cells, masks_lib.PACKED_WORDS), np.uint32)
-                if self.config.packed_masks
+        words = lead + (cells, masks_lib.PACKED_WORDS)
+        mask = (gymnasium.spaces.Box(0, 2**32 - 1, words, np.uint32) if self.config.packed_masks
                 else gymnasium.spaces.Box(0, 1, lead + (cells, masks_lib.MASK_LEN), np.bool_))
         return gymnasium.spaces.Dict({"planes": planes, "action_mask": mask,
                                       "source_mask": gymnasium.spaces.Box(0, 1, lead + (cells,),

@@ -23,9 +23,10 @@ Two APIs: gymnasium's `VectorEnv` (`MicroRTSGridModeVecEnv`; `reset() -> (obs, i
 `step_async()` + `step_wait()` `-> (obs, reward, done, infos)` with a list of per-env dicts,
 per-env `observation_space` / `action_space`, `rfs` (the reward functions' names, which
 MicroRTS-Py's `MicroRTSStatsRecorder` reads) and the `getattr_depth_check` that
-stable-baselines3's `VecEnvWrapper` calls on the env it wraps. Differences from gym-microrts 0.6.0 (see docs/FIDELITY.md): player
-1's observation is from its own point of view (0.6.0 does not flip the owner planes), and
-`raw_rewards` follow jaxrts' reward functions, which equal Java's on the five shaping components.
+stable-baselines3's `VecEnvWrapper` calls on the env it wraps. Differences from gym-microrts 0.6.0
+(see docs/FIDELITY.md): player 1's observation is from its own point of view (0.6.0 does not flip
+the owner planes), and `raw_rewards` follow jaxrts' reward functions, which equal Java's on the
+five shaping components.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The gymnasium bridge (jaxrts/env/gym_bridge.py): gym-microrts' interface over the JAX envs,
-and, against Java's own `JNIGridnetVecClient` (self-play and bot envs), the same observations, masks, raw rewards and
-dones for the same actions."""
+and, against Java's own `JNIGridnetVecClient` (self-play and bot envs), the same observations,
+masks, raw rewards and dones for the same actions."""
 
 from __future__ import annotations
 
