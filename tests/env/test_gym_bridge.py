@@ -56,12 +56,6 @@ def test_gym_interface_shapes_and_apis():
             assert t == 29 and trunc.all()
     assert ends == 1
     assert env.render().shape[-1] == 3
-    # gym-microrts' own step API.
-    legacy = MicroRTSGridModeVecEnv(num_selfplay_envs=2, map_paths=[MAP8], legacy_api=True)
-    obs = legacy.reset()
-    assert obs.shape == (2, 8, 8, 27)
-    obs, reward, done, infos = legacy.step(sample(rng, legacy.get_action_mask()))
-    assert isinstance(infos, list) and infos[0]["raw_rewards"].shape == (6,)
 
 
 class _VecEnvWrapper:
@@ -141,16 +135,17 @@ class _Monitor(_VecEnvWrapper):
 def test_legacy_env_under_stable_baselines3_style_wrappers_as_cleanrl_drives_it():
     """`LegacyMicroRTSGridModeVecEnv` imported as gym-microrts' class, wrapped and driven the way
     MicroRTS-Py's ppo_gridnet.py does: per-env spaces, `reset() -> obs`, `get_action_mask()`,
-    flat actions through `step_async`/`step_wait`, the episode stats of both wrappers."""
+    flat actions through `step_async`/`step_wait`, the episode stats of both wrappers. (The
+    batch is `test_gym_interface_shapes_and_apis`' one, so its program comes from the
+    compilation cache.)"""
     from gymnasium.spaces import MultiDiscrete
 
     from jaxrts.env.gym_bridge import LegacyMicroRTSGridModeVecEnv as GymEnv
-    from jaxrts.env.gym_bridge import microrts_ai
 
     weight = np.array([10.0, 1.0, 1.0, 0.2, 1.0, 4.0])
+    bot = passive_pair()
     envs = GymEnv(num_selfplay_envs=2, num_bot_envs=2, max_steps=30, render_theme=2,
-                  ai2s=[microrts_ai.workerRushAI, microrts_ai.passiveAI], map_paths=[MAP8],
-                  reward_weight=weight)
+                  ai2s=[bot, bot], map_paths=[MAP8], reward_weight=weight)
     envs = _Monitor(_StatsRecorder(envs))
     assert isinstance(envs.action_space, MultiDiscrete)
     h, w, c = envs.observation_space.shape
@@ -177,6 +172,7 @@ def test_legacy_env_under_stable_baselines3_style_wrappers_as_cleanrl_drives_it(
                                    rtol=1e-5)
     # Some shaping reward was earned (workers gather under random actions on this map).
     assert sum(info["microrts_stats"]["ResourceGatherRewardFunction"] for *_, info in episodes) > 0
+    assert isinstance(infos, list) and infos[0]["raw_rewards"].shape == (6,)
     with pytest.raises(RuntimeError, match="step_wait"):
         envs.venv.venv.step_wait()
     with pytest.raises(ValueError, match="legacy API"):
@@ -193,10 +189,11 @@ def test_gym_reward_matrix_sums_the_right_components():
 
 def test_registry_bots_by_gym_name():
     """ai2s entries by gym-microrts name (`microrts_ai.workerRushAI`) resolve to the ported
-    bots; an unported one is refused at construction, named."""
-    env = MicroRTSGridModeVecEnv(num_bot_envs=2, max_steps=200, map_paths=[MAP8],
-                                 ai2s=[gym_bridge.microrts_ai.workerRushAI,
-                                       gym_bridge.microrts_ai.passiveAI])
+    bots; an unported one is refused at construction, named. (The batch of
+    `test_same_as_java_vec_client`, so one program serves both.)"""
+    env = MicroRTSGridModeVecEnv(num_selfplay_envs=2, num_bot_envs=2, max_steps=200,
+                                 map_paths=[MAP8], ai2s=[gym_bridge.microrts_ai.passiveAI,
+                                                         gym_bridge.microrts_ai.workerRushAI])
     env.reset(seed=1)
     rng = np.random.default_rng(1)
     for _ in range(120):
@@ -205,7 +202,7 @@ def test_registry_bots_by_gym_name():
     # never trains.
     ch = gym_bridge.obs_lib.STANDARD_GYM_CHANNELS
     enemy_workers = obs[..., ch.index("type_worker")] * obs[..., ch.index("owner_enemy")]
-    assert enemy_workers[0].sum() > enemy_workers[1].sum()
+    assert enemy_workers[3].sum() > enemy_workers[2].sum()
     with pytest.raises(ValueError, match="ai2s: .*coacAI"):
         MicroRTSGridModeVecEnv(num_bot_envs=1, ai2s=[gym_bridge.microrts_ai.coacAI],
                                map_paths=[MAP8])
