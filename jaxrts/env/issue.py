@@ -117,6 +117,21 @@ def _put_where(stored, arr, value):
     return jnp.where(stored, jnp.asarray(value).astype(arr.dtype), arr)
 
 
+def _assign_where(state: GameState, stored, act: Act, seq) -> GameState:
+    """`state` with `act` (its duration the ETA) stored as the assignment issued now, sequence
+    number `seq`, at the slots where `stored`: a whole issue's stores written after its loop."""
+    put = functools.partial(_put_where, stored)
+    return state.replace(
+        busy=state.busy | stored, action_type=put(state.action_type, act.action_type),
+        action_dir=put(state.action_dir, act.direction),
+        action_produce_type=put(state.action_produce_type, act.produce_type),
+        action_target_x=put(state.action_target_x, act.target_x),
+        action_target_y=put(state.action_target_y, act.target_y),
+        action_start=put(state.action_start, state.time),
+        action_duration=put(state.action_duration, act.duration),
+        action_seq=put(state.action_seq, seq))
+
+
 def stored_act(state: GameState) -> Act:
     """The pending assignment of every slot as an `Act`."""
     return Act(action_type=state.action_type.astype(jnp.int32),
@@ -312,15 +327,8 @@ def _decode_and_store(params: GameParams, state: GameState, player_ids, row_at,
          jnp.int32(-1)))[:3]
     stored = keys > 0
     final = _unpack_act(packed, state.x.astype(jnp.int32), state.y.astype(jnp.int32))
-    put = functools.partial(_put_where, stored)
-    state = state.replace(
-        busy=state.busy | stored, action_type=put(state.action_type, final.action_type),
-        action_dir=put(state.action_dir, final.direction),
-        action_produce_type=put(state.action_produce_type, final.produce_type),
-        action_target_x=put(state.action_target_x, final.target_x),
-        action_target_y=put(state.action_target_y, final.target_y),
-        action_start=put(state.action_start, state.time), action_duration=durations,
-        action_seq=put(state.action_seq, state.next_seq + keys - 1))
+    state = _assign_where(state, stored, final.replace(duration=durations),
+                          state.next_seq + keys - 1)
     # The reward trace, read off the stored assignments rather than written in the loop (fewer
     # scatters per unit): an idle unit either got its validated row stored now, or was dropped
     # (NONE(1), not stored). Only validity makes a stored NONE last longer than the agent's
@@ -482,14 +490,9 @@ def _issue_fill(params: GameParams, state: GameState, player, action: ActionList
                         state.action_duration.astype(jnp.int32), jnp.int32(0)))
 
     put = functools.partial(_put_where, stored)
-    state = state.replace(
-        busy=state.busy | stored, action_type=put(state.action_type, NONE),
-        action_dir=put(state.action_dir, 0), action_produce_type=put(state.action_produce_type, 0),
-        action_target_x=put(state.action_target_x, 0),
-        action_target_y=put(state.action_target_y, 0),
-        action_start=put(state.action_start, state.time),
-        action_duration=put(state.action_duration, duration), action_seq=seq,
-        next_seq=state.next_seq + count)
+    state = _assign_where(state, stored, Act(action_type=NONE, direction=0, produce_type=0,
+                                             target_x=0, target_y=0, duration=duration), seq)
+    state = state.replace(next_seq=state.next_seq + count)
     trace = trace.replace(
         issued_type=put(trace.issued_type, NONE),
         issued_produce_type=put(trace.issued_produce_type, -1),
