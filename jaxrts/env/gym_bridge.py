@@ -335,9 +335,11 @@ class MicroRTSGridModeVecEnv(gymnasium.vector.VectorEnv):
         return a
 
     def step(self, actions):
+        return self._step_checked(self._check_actions(actions))
+
+    def _step_checked(self, a):
         if self._state is None:
             raise RuntimeError("step() before reset()")
-        a = self._check_actions(actions)
         self._key, k = jax.random.split(self._key)
         obs, raw, term, trunc, final, self._state = self._step_fn(k, self._state, jnp.asarray(a))
         planes = self._publish(obs)
@@ -362,7 +364,7 @@ class MicroRTSGridModeVecEnv(gymnasium.vector.VectorEnv):
         if self._pending is None:
             raise RuntimeError("step_wait() without step_async()")
         actions, self._pending = self._pending, None
-        return self.step(actions)
+        return self._step_checked(actions)
 
     def seed(self, seed: int | None = None):
         """The key of the next `reset` (stable-baselines3's `VecEnv.seed`): one seed for the
