@@ -27,6 +27,7 @@ assignments (Java's `JNIGridnetClientSelfPlay`); a bot's list is issued as given
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from typing import Any, Callable
 
 import gymnasium
@@ -40,7 +41,7 @@ from jaxrts.env import masks as masks_lib
 from jaxrts.env import observation as obs_lib
 from jaxrts.env import rewards as rewards_lib
 from jaxrts.env.batching import batch_any
-from jaxrts.env.rules import ROW_HIGH
+from jaxrts.env.rules import ROW_HIGH, check_action, check_rows
 from jaxrts.env.state import ROW_LEN, AgentRows, GameParams, GameState
 
 SEAT_MODES = ("p0", "p1", "alternate")
@@ -67,6 +68,10 @@ class EnvConfig:
     filtered_masks: bool = False
     packed_masks: bool = False
     reward: rewards_lib.RewardConfig = dataclasses.field(default_factory=rewards_lib.RewardConfig)
+    check_rows: bool = False
+    """Debug: report GridNet row components out of range (`rules.check_rows`) from inside the
+    jit, as a `RowRangeWarning` per step naming the first bad cell and component. Off by default:
+    out-of-range values keep Java's semantics (docs/FIDELITY.md) and cost nothing to check."""
 
     def __post_init__(self):
         if self.encoding not in ("standard", "extended"):
@@ -120,19 +125,35 @@ def observe_player(config: EnvConfig, params: GameParams, state: GameState, play
     return Observation(planes=planes, action_mask=cell_mask, source_mask=source)
 
 
-def _check_rows(action, params: GameParams, lead: tuple[int, ...]):
-    """Shape check at trace time: a wrong action shape is a clear error, not a gather crash."""
-    cells = params.padded_height * params.padded_width
-    want = lead + (cells, ROW_LEN)
-    if tuple(action.shape) != want:
-        raise ValueError(f"action must have shape {want} (rows per padded cell), got "
-                         f"{tuple(action.shape)}")
-    action = jnp.asarray(action)
-    # Integer rows go to the engine as they are (int8 rows are a quarter of int32's memory);
-    # anything else (bool, float) is converted as before.
-    if jnp.issubdtype(action.dtype, jnp.integer):
-        return action
-    return action.astype(jnp.int32)
+class RowRangeWarning(UserWarning):
+    """`EnvConfig(check_rows=True)`: a step's action had components out of range."""
+
+
+def _report_rows(rows) -> None:
+    try:
+        check_rows(rows)
+    except ValueError as err:
+        warnings.warn(f"env.step: {err}", RowRangeWarning, stacklevel=2)
+
+
+def _check_rows(action, params: GameParams, lead: tuple[int, ...], debug: bool = False):
+    """The env's action at its door, checked at trace time on static shapes and dtypes: GridNet
+    rows `lead + (cells, 7)` of an integer dtype, as an array, a nested list or `AgentRows`. A
+    wrong shape or a non-integer dtype (a float or NaN action would be truncated or become a
+    no-op) is a ValueError naming the expected and the given (`rules.check_action`)."""
+    if isinstance(action, AgentRows):
+        action = action.rows
+    elif isinstance(action, (list, tuple)):
+        action = jnp.asarray(action)
+    if not hasattr(action, "shape") or not hasattr(action, "dtype"):
+        raise TypeError(f"action: expected GridNet rows (an integer array of shape "
+                        f"{lead + (params.padded_height * params.padded_width, ROW_LEN)}), got "
+                        f"{type(action).__name__}")
+    check_action(params, AgentRows(action), "action", lead=lead)
+    if debug:
+        jax.debug.callback(_report_rows, action)
+    # Integer rows go to the engine as they are (int8 rows are a quarter of int32's memory).
+    return jnp.asarray(action)
 
 
 def _select(done, a, b):
@@ -215,7 +236,7 @@ class SelfPlayEnv(_EnvSpaces):
 
     def step(self, key, state: SelfPlayState, action, params: EnvParams):
         del key  # the engine is deterministic
-        action = _check_rows(action, params.game, (2,))
+        action = _check_rows(action, params.game, (2,), self.config.check_rows)
         prev = state.game
         game, step_info = game_lib.step_self_play(params.game, prev, action)
         raw = jnp.stack([rewards_lib.reward_components(params.game, prev, game, step_info, p,
@@ -305,7 +326,7 @@ class SingleAgentEnv(_EnvSpaces):
         return 0 if self.seat == "p0" else 1
 
     def step(self, key, state: SingleAgentState, action, params: EnvParams):
-        action = _check_rows(action, params.game, ())
+        action = _check_rows(action, params.game, (), self.config.check_rows)
         seat = self._seat(state)
         prev = state.game
         opp_action, opp_state = self.opponent(key, params.game, prev, state.opponent_state,

@@ -16,6 +16,7 @@ from jaxrts.env import issue as issue_lib
 from jaxrts.env.batching import batch_any
 from jaxrts.env.cycle import cycle
 from jaxrts.env.state import AgentRows, GameParams, GameState, StepInfo
+from jaxrts.env.rules import check_action
 
 
 def init(params: GameParams) -> GameState:
@@ -85,6 +86,8 @@ def step(params: GameParams, state: GameState, action_p0, action_p1):
     `terminated` is the game being over after the cycle; `truncated` is the per-map cycle limit
     (`params.max_cycles`, Java's `max_steps`) reached without it.
     """
+    check_action(params, action_p0, "action_p0")
+    check_action(params, action_p1, "action_p1")
     trace = issue_lib.IssueTrace.empty(params.num_slots)
     if isinstance(action_p0, AgentRows) and isinstance(action_p1, AgentRows):
         # Self-play: both players' rows in one decode loop, player 1 after player 0.
@@ -100,6 +103,7 @@ def step_self_play(params: GameParams, state: GameState, rows):
     """`step` with both players' GridNet rows stacked, `(2, cells, 7)` of any integer dtype
     (player 0 first): what a self-play env receives from a policy that acts for both seats. The
     decode loop reads the stack in place instead of copying out each player's rows."""
+    check_action(params, AgentRows(rows), "rows", lead=(2,))
     trace = issue_lib.IssueTrace.empty(params.num_slots)
     state, trace = issue_lib.issue_agent_stacked(params, state, (0, 1), rows, trace)
     return _finish(params, state, trace)
@@ -123,6 +127,8 @@ def step_seated(params: GameParams, state: GameState, learner: AgentRows, oppone
     seat order: the learner's rows are issued once, without the empty second decode (its
     pending-reservation scan and trace update cost about a tenth of a step against a bot).
     """
+    check_action(params, learner, "learner")
+    check_action(params, opponent, "opponent")
     if isinstance(learner_seat, int):
         if learner_seat not in (0, 1):
             raise ValueError(f"learner_seat must be 0 or 1, got {learner_seat}")

@@ -327,8 +327,8 @@ class MicroRTSGridModeVecEnv(gymnasium.vector.VectorEnv):
             raise ValueError(f"actions: expected {self.num_envs} x {self._cells * ROW_LEN} "
                              f"(num_envs x H*W*7) values, got shape {a.shape}") from None
         if not np.issubdtype(a.dtype, np.integer):
-            if not np.all(np.equal(np.mod(a, 1), 0)):
-                raise ValueError("actions: must be integers")
+            raise ValueError(f"actions: expected an integer dtype (the action components are "
+                             f"indices), got {a.dtype}")
         a = a.astype(np.int32)
         for e in range(self.num_envs):
             check_rows(a[e], name=f"actions[env {e}]")

@@ -6,15 +6,19 @@ blocked cell, values that do not fit the state dtypes; see docs/FIDELITY.md "Map
 turns a `MapSpec` into the `GameParams` of `state.py`, optionally padded to a larger grid, and
 `stack_params` stacks maps of one padded size into a batch for `vmap`.
 
-Relative map paths are looked up in the repository's `maps/` folder first, then in the current
-directory, then relative to the repository root (so gym-style `"maps/16x16/…xml"` paths work from
-anywhere).
+A map is named by a path or by its name (`resolve_map_path`): a path that exists as given,
+absolute or relative to the working directory, always wins; otherwise the shipped maps (the
+repository's `maps/`, installed as the package `jaxrts.maps`) are the fallback, with one warning
+naming the file loaded, so gym-style `"maps/16x16/…xml"` paths work from anywhere and an installed
+wheel loads `"basesWorkers16x16A"` by name.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import re
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Sequence
@@ -26,8 +30,20 @@ import numpy as np
 from jaxrts.env.state import GameParams
 from jaxrts.env.units import RESOURCE, TYPE_IDS, TYPE_NAMES, unit_type_table
 
-# The repository's `maps/` folder: the parent of the `jaxrts` package holds it.
-MAPS_DIR = Path(__file__).resolve().parents[2] / "maps"
+
+
+def _shipped_maps_dir() -> Path:
+    """The shipped maps: the package `jaxrts.maps` (the repository's `maps/` in a checkout or an
+    editable install, `site-packages/jaxrts/maps` in a wheel), else the checkout's `maps/`."""
+    try:
+        from importlib.resources import files  # noqa: PLC0415
+
+        return Path(str(files("jaxrts.maps")))
+    except (ImportError, TypeError):
+        return Path(__file__).resolve().parents[2] / "maps"
+
+
+MAPS_DIR = _shipped_maps_dir()
 
 # gym-microrts' `max_steps` default, the cycle limit of maps that Table 6.1 does not list.
 DEFAULT_MAX_CYCLES = 2000
@@ -250,17 +266,55 @@ def parse_map(path: str | Path) -> MapSpec:
 # GameParams
 
 
+class MapFallbackWarning(UserWarning):
+    """A map path that does not exist as given was loaded from the shipped maps instead."""
+
+
+def _shipped_candidates(path: Path) -> list[Path]:
+    """Where `path` may name a shipped map: relative to the maps folder, as a gym-style
+    `maps/...` path, or (a bare name, with or without `.xml`) any map file of that name."""
+    out = [MAPS_DIR / path]
+    if path.parts and path.parts[0] == "maps" and len(path.parts) > 1:
+        out.append(MAPS_DIR.joinpath(*path.parts[1:]))
+    if len(path.parts) == 1:
+        stem = path.name[:-4] if path.name.endswith(".xml") else path.name
+        out.extend(sorted(MAPS_DIR.rglob(f"{stem}.xml")))
+    return out
+
+
 def resolve_map_path(path: str | Path) -> Path:
-    """An absolute path as is; a relative one against `MAPS_DIR`, then the CWD, then the repo root."""
+    """The file a map name or path refers to.
+
+    A path that exists as given (absolute, or relative to the working directory) always wins.
+    Otherwise a relative one falls back to the shipped maps (`_shipped_candidates`); a path that
+    looked like a file path (with a folder or the `.xml` suffix) then warns once, naming the
+    file loaded, since the caller may have meant a file that is not there. A bare name
+    (`"basesWorkers16x16A"`) is a request for a shipped map and loads without a warning; a
+    name two shipped maps share is refused, naming both."""
     path = Path(path)
+    if path.is_file():
+        return path if path.is_absolute() else Path.cwd() / path
     if path.is_absolute():
-        return path
-    candidates = [MAPS_DIR / path, Path.cwd() / path, MAPS_DIR.parent / path]
-    for candidate in candidates:
-        if candidate.is_file():
-            return candidate
-    tried = ", ".join(str(c) for c in dict.fromkeys(candidates))
-    raise MapError(f"map {path}: file not found (tried {tried})")
+        raise MapError(f"map {path}: file not found")
+    found = list(dict.fromkeys(c for c in _shipped_candidates(path) if c.is_file()))
+    if not found:
+        raise MapError(f"map {path}: file not found (not in {Path.cwd()}, nor among the shipped "
+                       f"maps in {MAPS_DIR})")
+    bare = len(path.parts) == 1 and path.suffix != ".xml"
+    if bare and len(found) > 1:
+        raise MapError(f"map {path}: the name is ambiguous among the shipped maps ("
+                       + ", ".join(str(f.relative_to(MAPS_DIR)) for f in found) + "); give its path")
+    if not bare:
+        warnings.warn(f"map {path}: no such file in {Path.cwd()}; loaded the shipped map "
+                      f"{found[0]}", MapFallbackWarning, stacklevel=3)
+    return found[0]
+
+
+def map_digest(path: str | Path) -> tuple[Path, str]:
+    """`(resolved absolute path, SHA-256 of its bytes)`: what a run records of its map, so that a
+    run is never resumed or loaded against another file of the same name."""
+    resolved = resolve_map_path(path).resolve()
+    return resolved, hashlib.sha256(resolved.read_bytes()).hexdigest()
 
 
 def map_max_cycles(name: str) -> int:

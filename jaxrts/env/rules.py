@@ -13,8 +13,8 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxrts.env.state import (ATTACK, ATTACK_WINDOW, DIR_DX, DIR_DY, HARVEST, MOVE, NONE,
-                              NUM_ACTION_TYPES, NUM_DIRS, PRODUCE, RETURN, AgentRows, GameParams,
-                              GameState)
+                              NUM_ACTION_TYPES, NUM_DIRS, PRODUCE, RETURN, ActionList, AgentRows,
+                              GameParams, GameState)
 from jaxrts.env.units import NUM_TYPES
 
 _DX = jnp.array(DIR_DX, jnp.int32)
@@ -230,6 +230,44 @@ def check_rows(rows, params: GameParams | None = None, name: str = "rows"):
             f"{name}: cell {idx[-2]}{' of batch index ' + str(idx[:-2]) if idx[:-2] else ''}: "
             f"{ROW_FIELDS[comp]} = {int(rows[idx])} is out of range [0, {ROW_HIGH[comp]})")
     return rows
+
+
+def check_action(params: GameParams, action, name: str = "action", lead: tuple[int, ...] = ()):
+    """Trace-time check of a player's action at the engine's door, on static shapes and dtypes
+    only, so it holds under `jit` and `vmap` (where `lead` is empty: each game sees its own
+    action): `AgentRows` of shape `lead + (cells, 7)` or an `ActionList` of 1-D fields of one
+    length, integer components in either case. Raises a `ValueError` (a `TypeError` for another
+    kind of object) naming the expected and the given, instead of actions that land on the
+    wrong cells or fail deep inside with a broadcasting error. Values are not checked here:
+    out-of-range components keep Java's semantics inside the jit (`decode_row`); `check_rows`
+    reports them on the host."""
+    import numpy as np  # noqa: PLC0415
+
+    if isinstance(action, AgentRows):
+        cells = params.padded_height * params.padded_width
+        want = tuple(lead) + (cells, len(ROW_FIELDS))
+        got = tuple(np.shape(action.rows))
+        if got != want:
+            raise ValueError(f"{name}: AgentRows.rows must have shape {want} (one row of "
+                             f"{len(ROW_FIELDS)} components per padded cell), got {got}")
+        if not jnp.issubdtype(jnp.result_type(action.rows), jnp.integer):
+            raise ValueError(f"{name}: AgentRows.rows must be integers, got dtype "
+                             f"{jnp.result_type(action.rows)}")
+        return
+    if isinstance(action, ActionList):
+        fields = ("unit", "action_type", "direction", "produce_type", "target_x", "target_y",
+                  "duration")
+        shapes = {f: tuple(np.shape(getattr(action, f))) for f in fields}
+        length = shapes["unit"]
+        if len(length) != len(lead) + 1 or any(s != length for s in shapes.values()):
+            raise ValueError(f"{name}: ActionList fields must all have shape {tuple(lead)} + (L,), "
+                             f"got " + ", ".join(f"{f} {s}" for f, s in shapes.items()))
+        for f in fields:
+            dtype = jnp.result_type(getattr(action, f))
+            if not jnp.issubdtype(dtype, jnp.integer):
+                raise ValueError(f"{name}: ActionList.{f} must be integers, got dtype {dtype}")
+        return
+    raise TypeError(f"{name}: expected AgentRows or ActionList, got {type(action).__name__}")
 
 
 def decode_row(row, ux, uy) -> Act:
