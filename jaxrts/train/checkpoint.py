@@ -15,13 +15,22 @@ compiled program or its results (`RESUME_FREE_FIELDS` may differ); that the leaf
 template's (same paths, shapes, dtypes); and that every file's checksum matches. Then orbax
 restores all leaves, which are checked once more against the template, and only then is the
 `RunnerState` assembled. Any failure raises `CheckpointError` naming the checkpoint and what is
-wrong; no partially restored state is ever returned.
+wrong (`CorruptCheckpointError` when its files are damaged or incomplete); no partially
+restored state is ever returned, and a state with a non-finite floating-point leaf is refused,
+naming the leaf. The checkpoint also records the SHA-256 of the run's map files: a run is not
+resumed against another file of the same name.
+
+`restore_latest` is `--resume`: it restores the newest checkpoint and, when that one is corrupt
+or incomplete (a crash during a save, a truncated file), renames it `update_<n>.corrupt-<k>` and
+falls back to the next newest intact one, saying which and why; so a bad checkpoint costs one
+checkpoint, not the run.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
 import shutil
 from pathlib import Path
 from typing import Any
@@ -29,7 +38,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from jaxrts.train.config import TrainConfig, from_dict, to_dict
+from jaxrts.train.config import TrainConfig, from_dict, map_digests, to_dict
 
 FORMAT = "jaxrts-train-checkpoint/1"
 META_FILE = "meta.json"
@@ -46,6 +55,13 @@ RESUME_FREE_FIELDS = frozenset({
 
 class CheckpointError(RuntimeError):
     """A checkpoint that cannot be restored; the message names the checkpoint and the problem."""
+
+
+class CorruptCheckpointError(CheckpointError):
+    """A checkpoint whose files are damaged or incomplete (not one of another run or version)."""
+
+
+_NAME = re.compile(re.escape(PREFIX) + r"[0-9]+")
 
 
 def checkpoint_dir(run_dir: str | Path) -> Path:
@@ -93,6 +109,31 @@ def run_config_file(path: str | Path) -> Path | None:
     return None
 
 
+def check_maps(where: str, recorded: list | None, config: TrainConfig) -> None:
+    """Refuse a run whose recorded map files (`map_digests` at save time) differ from the files
+    its map names resolve to now. Checkpoints written before maps were recorded pass."""
+    if not recorded:
+        return
+    now = {d["map"]: d for d in map_digests(config)}
+    for rec in recorded:
+        cur = now.get(rec.get("map"))
+        if cur is not None and cur["sha256"] != rec.get("sha256"):
+            raise CheckpointError(
+                f"{where}: map {rec['map']!r} was {rec.get('path')} (sha256 {str(rec.get('sha256'))[:12]}) "
+                f"when the run was saved, but now resolves to {cur['path']} (sha256 {cur['sha256'][:12]}), "
+                "a different file; load the run with the map file it was trained on")
+
+
+def nonfinite_leaves(tree) -> list[str]:
+    """Tree paths of the floating-point leaves of `tree` that hold a NaN or an infinity."""
+    out = []
+    for p, x in jax.tree_util.tree_flatten_with_path(tree)[0]:
+        a = np.asarray(x)
+        if np.issubdtype(a.dtype, np.inexact) and not np.all(np.isfinite(a)):
+            out.append(jax.tree_util.keystr(p))
+    return out
+
+
 def save(run_dir: str | Path, update: int, state, config: TrainConfig, host: dict | None = None,
          keep: int = 3) -> Path:
     """Write the checkpoint of `state` after `update` updates; keep the newest `keep`."""
@@ -108,7 +149,8 @@ def save(run_dir: str | Path, update: int, state, config: TrainConfig, host: dic
     ckpt.save((path / STATE_DIR).absolute(), {f"{i:06d}": x for i, x in enumerate(leaves)})
     ckpt.wait_until_finished()
     meta = {"format": FORMAT, "update": int(update), "config": to_dict(config),
-            "leaves": leaf_spec(state), "host": host or {}, "checksums": _checksums(path / STATE_DIR)}
+            "leaves": leaf_spec(state), "host": host or {}, "checksums": _checksums(path / STATE_DIR),
+            "maps": map_digests(config)}
     tmp = path / (META_FILE + ".tmp")
     tmp.write_text(json.dumps(meta, indent=1, sort_keys=True))
     tmp.rename(path / META_FILE)
@@ -117,12 +159,14 @@ def save(run_dir: str | Path, update: int, state, config: TrainConfig, host: dic
     return path
 
 
-def list_checkpoints(run_dir: str | Path) -> list[Path]:
-    """Finished checkpoints (with a meta.json), oldest first."""
+def list_checkpoints(run_dir: str | Path, all_dirs: bool = False) -> list[Path]:
+    """Finished checkpoints (with a meta.json), oldest first; `all_dirs`: every `update_<n>`
+    directory, finished or not. Renamed `*.corrupt-<k>` directories are never listed."""
     root = checkpoint_dir(run_dir)
     if not root.is_dir():
         return []
-    return sorted(p for p in root.iterdir() if p.name.startswith(PREFIX) and (p / META_FILE).is_file())
+    return sorted(p for p in root.iterdir() if p.is_dir() and _NAME.fullmatch(p.name)
+                  and (all_dirs or (p / META_FILE).is_file()))
 
 
 def latest(run_dir: str | Path) -> Path | None:
@@ -134,17 +178,17 @@ def read_meta(path: str | Path) -> dict:
     path = Path(path)
     meta_path = path / META_FILE
     if not meta_path.is_file():
-        raise CheckpointError(f"checkpoint {path}: no {META_FILE} (unfinished or not a checkpoint)")
+        raise CorruptCheckpointError(f"checkpoint {path}: no {META_FILE} (unfinished or not a checkpoint)")
     try:
         meta = json.loads(meta_path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise CheckpointError(f"checkpoint {path}: {META_FILE} is corrupt ({err})") from None
+        raise CorruptCheckpointError(f"checkpoint {path}: {META_FILE} is corrupt ({err})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint {path}: format {meta.get('format') if isinstance(meta, dict) else None!r}"
                               f" is not {FORMAT!r}")
     for key in ("update", "config", "leaves", "checksums", "host"):
         if key not in meta:
-            raise CheckpointError(f"checkpoint {path}: {META_FILE} lacks {key!r}")
+            raise CorruptCheckpointError(f"checkpoint {path}: {META_FILE} lacks {key!r}")
     return meta
 
 
@@ -169,6 +213,7 @@ def restore(path: str | Path, template, config: TrainConfig) -> tuple[Any, dict]
     conflicts = config_conflicts(saved_config, config)
     if conflicts:
         raise CheckpointError(f"checkpoint {path} belongs to an incompatible run: " + "; ".join(conflicts))
+    check_maps(f"checkpoint {path}", meta.get("maps"), config)
     spec = leaf_spec(template)
     if meta["leaves"] != spec:
         diff = [f"{s[0]} {s[1]} {s[2]} != {t[0]} {t[1]} {t[2]}"
@@ -179,18 +224,61 @@ def restore(path: str | Path, template, config: TrainConfig) -> tuple[Any, dict]
     state_dir = path / STATE_DIR
     bad = corrupt_files(path, meta)
     if bad:
-        raise CheckpointError(f"checkpoint {path}: corrupt or incomplete files: {', '.join(bad[:5])}")
+        raise CorruptCheckpointError(f"checkpoint {path}: corrupt or incomplete files: {', '.join(bad[:5])}")
     treedef = jax.tree.structure(template)
     leaves_t = jax.tree.leaves(template)
     abstract = {f"{i:06d}": jax.ShapeDtypeStruct(_shape(x), _dtype(x)) for i, x in enumerate(leaves_t)}
     try:
         restored = ocp.StandardCheckpointer().restore(state_dir.absolute(), abstract)
     except Exception as err:  # noqa: BLE001 - orbax raises many types for damaged data
-        raise CheckpointError(f"checkpoint {path}: orbax could not read the state ({type(err).__name__}: {err})") from None
+        raise CorruptCheckpointError(f"checkpoint {path}: orbax could not read the state "
+                                     f"({type(err).__name__}: {err})") from None
     leaves = []
     for i, t in enumerate(leaves_t):
         x = restored.get(f"{i:06d}")
         if x is None or tuple(x.shape) != _shape(t) or np.dtype(x.dtype) != _dtype(t):
-            raise CheckpointError(f"checkpoint {path}: leaf {spec[i][0]} restored with the wrong shape/dtype")
+            raise CorruptCheckpointError(f"checkpoint {path}: leaf {spec[i][0]} restored with the wrong shape/dtype")
         leaves.append(x)
-    return jax.tree.unflatten(treedef, leaves), meta
+    state = jax.tree.unflatten(treedef, leaves)
+    bad = nonfinite_leaves(state)
+    if bad:
+        raise CheckpointError(f"checkpoint {path}: non-finite values (NaN or infinity) in leaf "
+                              f"{bad[0]}{f' and {len(bad) - 1} more' if len(bad) > 1 else ''}; the run "
+                              "diverged before it was saved")
+    return state, meta
+
+
+def _set_aside(path: Path) -> Path:
+    """Rename a damaged checkpoint `update_<n>` to the first free `update_<n>.corrupt-<k>`."""
+    k = 1
+    while path.with_name(f"{path.name}.corrupt-{k}").exists():
+        k += 1
+    target = path.with_name(f"{path.name}.corrupt-{k}")
+    path.rename(target)
+    return target
+
+
+def restore_latest(run_dir: str | Path, template, config: TrainConfig) -> tuple[Any, dict, list[str]]:
+    """`(state, meta, notes)` from the newest intact checkpoint of `run_dir` (`--resume`).
+
+    Newer checkpoints that are corrupt or incomplete are renamed `update_<n>.corrupt-<k>` (kept
+    for inspection, never listed again) and each gets a note saying why; any other refusal (a
+    checkpoint of another config, a non-finite state) is raised as it is, renaming nothing. With
+    no intact checkpoint left, `CheckpointError` says so and what to do."""
+    run_dir = Path(run_dir)
+    notes: list[str] = []
+    for path in reversed(list_checkpoints(run_dir, all_dirs=True)):
+        try:
+            state, meta = restore(path, template, config)
+        except CorruptCheckpointError as err:
+            moved = _set_aside(path)
+            notes.append(f"resume: {err}; renamed it {moved.name}")
+            continue
+        if notes:
+            notes.append(f"resume: resuming from the newest intact checkpoint, {path.name} "
+                         f"(update {meta['update']})")
+        return state, meta, notes
+    root = checkpoint_dir(run_dir)
+    why = f" ({len(notes)} damaged one(s) renamed *.corrupt-<k>)" if notes else ""
+    raise CheckpointError(f"--resume: no intact checkpoint under {root}{why}; start the run again without "
+                          f"--resume after removing {run_dir}, or give it another --exp-name")

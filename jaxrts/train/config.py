@@ -285,6 +285,10 @@ class TrainConfig:
     """Continue the run in run_dir/exp_name from its latest checkpoint."""
     replay_gif: str | None = None
     """After training, render one evaluation game (learner on P0 vs the first eval bot) to this GIF."""
+    on_nonfinite: Literal["stop", "skip", "off"] = "stop"
+    """Divergence guard (jaxrts.train.guard): an update with a non-finite loss, gradient or
+    parameter ends the run at the last finite state (`stop`), is dropped and counted (`skip`),
+    or is not checked (`off`)."""
     xla_fast_compile: bool = False
     """Compile the run's programs with `jaxrts.compile_options.FAST_COMPILE` (about 3x faster
     compiles on CPU, slower steps): for smoke runs and tests, not for real training."""
@@ -430,14 +434,32 @@ def _check_bots(field: str, names: Sequence[str], ported: frozenset[str] | None)
         )
 
 
-def map_size(path: str) -> tuple[int, int]:
-    """(height, width) of a map file, parsed on the host; ConfigError if it cannot be loaded."""
+def map_spec(path: str):
+    """The parsed map file (`maps.MapSpec`, on the host); ConfigError if it cannot be loaded."""
     from jaxrts.env.maps import MapError, parse_map, resolve_map_path  # noqa: PLC0415
 
     try:
-        spec = parse_map(resolve_map_path(path))
+        return parse_map(resolve_map_path(path))
     except MapError as err:
         raise ConfigError(f"map={path!r}: {err}") from None
+
+
+def map_digests(config: TrainConfig) -> list[dict]:
+    """`[{"map", "path", "sha256"}]` of the run's map files (the map, or the multi-map pool): the
+    file each name resolved to and its SHA-256, recorded in config.json and every checkpoint so
+    that a run is never resumed or loaded against another file of the same name."""
+    from jaxrts.env.maps import map_digest  # noqa: PLC0415
+
+    out = []
+    for name in (list(config.map_pool) if config.multi_map else [config.map]):
+        path, sha = map_digest(name)
+        out.append({"map": name, "path": str(path), "sha256": sha})
+    return out
+
+
+def map_size(path: str) -> tuple[int, int]:
+    """(height, width) of a map file, parsed on the host; ConfigError if it cannot be loaded."""
+    spec = map_spec(path)
     return spec.height, spec.width
 
 
@@ -548,7 +570,11 @@ def validate(config: TrainConfig, ported: frozenset[str] | None | Literal["regis
         need(c.arch_channels >= 1, f"arch_channels must be >= 1, got {c.arch_channels}")
     maps = c.map_pool if c.multi_map else (c.map,)
     for path in maps:
-        h, w = map_size(path)
+        spec = map_spec(path)
+        h, w = spec.height, spec.width
+        empty = [p for p in (0, 1) if not any(u.owner == p for u in spec.units)]
+        need(not empty, f"map={path!r}: player(s) {', '.join(map(str, empty))} own no unit, so every game "
+             "would end at its first cycle (MicroRTS ends a game when a player has no units)")
         if c.architecture == "gridnet" and (h, w) != GRIDNET_MAP_SIZE:
             raise ConfigError(
                 f"architecture='gridnet' needs a 16x16 map, but map={path!r} is {h}x{w} "
@@ -641,7 +667,8 @@ def save_config(config: TrainConfig, run_dir: str | Path) -> Path:
     path = run_dir / CONFIG_FILE
     doc = {"config": to_dict(config),
            "derived": {"num_envs": config.num_envs, "batch_size": config.batch_size,
-                       "minibatch_size": config.minibatch_size, "num_updates": config.num_updates}}
+                       "minibatch_size": config.minibatch_size, "num_updates": config.num_updates,
+                       "maps": map_digests(config)}}
     path.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
     return path
 

@@ -319,10 +319,16 @@ def load_policy(path: str | Path) -> LoadedPolicy:
             _refuse(f"{run_dir / CONFIG_FILE} does not describe the run of checkpoint {ck_dir}: "
                     + "; ".join(c.replace("(now)", f"({CONFIG_FILE})") for c in conflicts))
     _check_playable(config, f"checkpoint {ck_dir} ({ckpt.META_FILE} config)")
+    ckpt.check_maps(f"checkpoint {ck_dir}", meta.get("maps"), config)
     policy, env_cfg, template, obs_shape = _template(config)
     indices = _param_leaves(ck_dir, meta, template)
     _check_files(ck_dir, meta)
     params = _restore_params(ck_dir, indices, template)
+    bad = ckpt.nonfinite_leaves(params)
+    if bad:
+        _refuse(f"checkpoint {ck_dir}: non-finite network parameters (NaN or infinity) in leaf "
+                f"{_PREFIX}{bad[0]}{f' and {len(bad) - 1} more' if len(bad) > 1 else ''}; the run "
+                "diverged before this checkpoint was saved")
     return LoadedPolicy(config=config, policy=policy, env_config=env_cfg, params=params,
                         checkpoint=ck_dir, run_dir=run_dir, update=int(meta["update"]),
                         obs_shape=obs_shape)

@@ -33,6 +33,7 @@ import optax
 from flax import struct
 
 from jaxrts.train import gae as gae_lib
+from jaxrts.train import guard as guard_lib
 from jaxrts.train import losses, optim, schedule
 from jaxrts.train import rollout as rollout_lib
 from jaxrts.train.config import ConfigError, TrainConfig, validate
@@ -141,6 +142,7 @@ class RunnerState:
     wins: WinWindows
     key: jnp.ndarray
     update: jnp.ndarray  # () int32, updates done
+    guard: guard_lib.GuardState  # the divergence guard's record (guard.py)
 
 
 @struct.dataclass
@@ -206,7 +208,7 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
                                        raw=jnp.zeros((B, rewards_dim()), jnp.float32)),
             wins=WinWindows(outcomes=jnp.zeros((num_groups, config.priority_window), jnp.float32),
                             count=jnp.zeros((num_groups,), jnp.int32), ptr=jnp.zeros((num_groups,), jnp.int32)),
-            key=k_run, update=jnp.zeros((), jnp.int32))
+            key=k_run, update=jnp.zeros((), jnp.int32), guard=guard_lib.GuardState.initial())
 
     def rollout(runner: RunnerState, key, params_env):
         params = runner.params
@@ -249,7 +251,7 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
-    def update(runner: RunnerState, _=None):
+    def unguarded_update(runner: RunnerState):
         key, k_roll, k_perm = jax.random.split(runner.key, 3)
         u = runner.update
         params_env = env_params.replace(reward_weights=reward_schedule(u))
@@ -285,6 +287,8 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
 
         (params, opt_state), terms = jax.lax.scan(
             epoch, (runner.params, runner.opt_state), jax.random.split(k_perm, config.update_epochs))
+        flags = guard_lib.finite_flags({k: v for k, v in terms.items() if k != "grad_norm"},
+                                       terms["grad_norm"], params)
         metrics = {k: jnp.mean(v) for k, v in terms.items()}
         metrics.update(episode_metrics(traj, done, groups_tb, num_groups))
         metrics["explained_variance"] = losses.explained_variance(traj.value.reshape(-1), ret.reshape(-1))
@@ -292,7 +296,9 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
         metrics["learning_rate"] = schedule.learning_rate(config)(u)
         metrics["mcw_win_rate"] = wins.win_rate()
         runner = runner.replace(params=params, opt_state=opt_state, wins=wins, key=key, update=u + 1)
-        return runner, metrics
+        return runner, metrics, flags
+
+    update = guard_lib.guarded(unguarded_update, config.on_nonfinite)
 
     def optim_update(grads, opt_state, params):
         return tx.update(grads, opt_state, params)

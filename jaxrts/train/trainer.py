@@ -37,6 +37,11 @@ HISTORY_FILE = "history.json"
 FINAL_EVAL_FILE = "final_eval.json"
 
 
+class DivergenceError(RuntimeError):
+    """The divergence guard stopped the run (`on_nonfinite="stop"`); the message names the
+    update, the step, the first non-finite term and the checkpoint of the last finite state."""
+
+
 # ---------------------------------------------------------------------------------------------
 # Evaluation
 
@@ -187,15 +192,19 @@ def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None
     run_dir = Path(config.run_dir) / config.exp_name
     key = jax.random.PRNGKey(config.seed)
     history: list[dict] = []
+    if config.total_timesteps % config.batch_size and stream is not None:
+        sys.stderr.write(f"warning: total_timesteps={config.total_timesteps} is not a multiple of the batch "
+                         f"num_envs*num_steps = {config.batch_size}: {config.num_updates} updates = "
+                         f"{config.num_updates * config.batch_size} steps will run\n")
     if config.resume:
-        last = ckpt.latest(run_dir)
-        if last is None:
-            raise ckpt.CheckpointError(f"--resume: no finished checkpoint under {ckpt.checkpoint_dir(run_dir)}")
         template = jax.eval_shape(trainer.init, key)
-        runner, meta = ckpt.restore(last, template, config)
+        runner, meta, notes = ckpt.restore_latest(run_dir, template, config)
+        for note in notes:
+            if stream is not None:
+                stream.write(note + "\n")
         history = list(meta["host"].get("history", []))
     else:
-        if ckpt.list_checkpoints(run_dir):
+        if ckpt.list_checkpoints(run_dir, all_dirs=True):
             raise ConfigError(f"run directory {run_dir} already has checkpoints: pass --resume to continue "
                               "it or choose another exp_name")
         runner = jit(trainer.init, config.xla_fast_compile)(key)
@@ -214,12 +223,18 @@ def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None
             if n not in chunks:
                 chunks[n] = jit(trainer.update_chunk, config.xla_fast_compile, static_argnums=1)
             t0 = time.time()
+            start = update
             runner, metrics = chunks[n](runner, n)
             metrics = jax.device_get(metrics)
             elapsed = time.time() - t0
+            guard = jax.device_get(runner.guard)
+            if int(guard.diverged_at) > 0:
+                _stop_diverged(run_dir, runner, config, metrics, start, history, group_names, logger)
             update += n
             done_chunks += 1
             scalars = summarize(metrics, group_names)
+            if config.on_nonfinite == "skip":
+                scalars["guard/skipped_updates"] = float(guard.skipped)
             if evaluator is not None and (update % config.eval_interval < n or update == config.num_updates):
                 res = evaluator(runner.params, _eval_key(config, update))
                 scalars.update({f"eval/{k}": v for k, v in win_rates(res).items()})
@@ -250,14 +265,59 @@ def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None
     return RunResult(run_dir=run_dir, runner=runner, history=history, final_eval=final, trainer=trainer)
 
 
-def main(argv=None):
-    """`python -m jaxrts.train.trainer --exp-name x --map ... --opponents ...` (see TrainConfig)."""
+def _stop_diverged(run_dir: Path, runner, config: TrainConfig, metrics: dict, start: int,
+                   history: list, group_names: list, logger) -> None:
+    """Log the chunk's finite updates, save the last finite state under its own update number,
+    and raise `DivergenceError`."""
+    from jaxrts.train import guard as guard_lib  # noqa: PLC0415
+
+    guard = jax.device_get(runner.guard)
+    failed = int(guard.diverged_at)
+    good = failed - 1 - start  # finite updates of this chunk before the failing one
+    if good > 0:
+        part = jax.tree.map(lambda x: x[:good], metrics)
+        scalars = summarize(part, group_names)
+        logger.log(int(runner.update) * config.batch_size, scalars)
+        history.append({"update": int(runner.update), "step": int(runner.update) * config.batch_size, **scalars})
+    at = {k: float(np.asarray(v)[failed - 1 - start]) for k, v in metrics.items()
+          if np.ndim(v) == 1 and len(v) > failed - 1 - start}
+    last = int(runner.update)
+    path = ckpt.save(run_dir, last, runner, config, host={"history": history})
+    (run_dir / HISTORY_FILE).write_text(json.dumps(history, indent=1))
+    raise DivergenceError(
+        f"update {failed} (steps {(failed - 1) * config.batch_size}-{failed * config.batch_size}) has a "
+        f"non-finite {guard_lib.describe(guard, at)}; the run stopped (on_nonfinite='stop') and the last "
+        f"finite state, after update {last}, is saved as {path}")
+
+
+# Exit codes of the command line: a refused config, map or checkpoint; a run the guard stopped.
+EXIT_USAGE = 2
+EXIT_DIVERGED = 3
+
+
+def main(argv=None) -> int:
+    """`python -m jaxrts.train.trainer --exp-name x --map ... --opponents ...` (see TrainConfig).
+
+    A refused config, map or checkpoint is one `error:` line and exit code 2, a run the
+    divergence guard stopped exit code 3, as `python -m jaxrts` and the tournament do;
+    `--debug` (not a config field) shows the traceback instead."""
+    from jaxrts.env.maps import MapError  # noqa: PLC0415
     from jaxrts.train.config import parse_cli  # noqa: PLC0415
 
-    config = parse_cli(argv)
-    result = run(config)
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in args
+    args = [a for a in args if a != "--debug"]
+    try:
+        config = parse_cli(args)
+        result = run(config)
+    except (ConfigError, ckpt.CheckpointError, MapError, DivergenceError) as err:
+        if debug:
+            raise
+        sys.stderr.write(f"error: {err}\n")
+        return EXIT_DIVERGED if isinstance(err, DivergenceError) else EXIT_USAGE
     print(f"run directory: {result.run_dir}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
