@@ -78,7 +78,6 @@ SCRIPT = textwrap.dedent("""
     from jaxrts.env.batching import vmap_games
     from jaxrts.env.maps import MAPS_DIR, load_map
     from jaxrts.env.sampling import uniform_rows
-    from jaxrts.env.state import AgentRows
     assert "site-packages" in jaxrts.__file__, jaxrts.__file__
     assert (MAPS_DIR / "README.md").is_file() and "site-packages" in str(MAPS_DIR)
     params = load_map("basesWorkers16x16A")
@@ -87,7 +86,7 @@ SCRIPT = textwrap.dedent("""
     step = jax.jit(vmap_games(game.step, in_axes=(None, 0, 0, 0)))
     state = jax.vmap(lambda _: game.init(params))(jnp.arange(4))
     for k in jax.random.split(jax.random.PRNGKey(0), 5):
-        a = jax.vmap(lambda kk: AgentRows(uniform_rows(kk, cells)))(jax.random.split(k, 4))
+        a = jax.vmap(lambda kk: uniform_rows(kk, cells))(jax.random.split(k, 4))
         state, info = step(params, state, a, a)
     assert state.time.tolist() == [5] * 4
     print("games ok")

@@ -244,6 +244,8 @@ def check_action(params: GameParams, action, name: str = "action", lead: tuple[i
     import numpy as np  # noqa: PLC0415
 
     if isinstance(action, AgentRows):
+        if not hasattr(action.rows, "shape"):
+            raise TypeError(f"{name}: AgentRows.rows must be an array, got {type(action.rows).__name__}")
         cells = params.padded_height * params.padded_width
         want = tuple(lead) + (cells, len(ROW_FIELDS))
         got = tuple(np.shape(action.rows))

@@ -46,6 +46,8 @@ def test_game_step_refuses_wrong_shapes_and_dtypes(params):
         game.step_self_play(params, state, jnp.zeros((64, 7), jnp.int32))
     with pytest.raises(ValueError, match="learner: AgentRows.rows must be integers"):
         game.step_seated(params, state, _rows(params, dtype=jnp.float32), good, 0)
+    with pytest.raises(TypeError, match="AgentRows.rows must be an array, got AgentRows"):
+        game.step(params, state, AgentRows(good), good)
     with pytest.raises(TypeError, match="expected AgentRows or ActionList, got ndarray"):
         game.step(params, state, np.zeros((64, 7), np.int32), good)
     lst = ActionList.empty(4)
