@@ -43,6 +43,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from jaxrts.replay.trace import initial_frame, input_record, save_trace, snapshot
 from jaxrts.tournament.config import ConfigError, TournamentConfig, map_stem
 
 __all__ = ["CSV_FIELDS", "GameRecord", "Progress", "read_results", "run_tournament", "schedule",
@@ -286,9 +287,11 @@ class _Program:
         state, info = game.step(self.params, lane["state"], a0, a1)
         end = info.terminated | info.truncated
         newly = ~lane["done"] & end
+        # With traces, each seat's input of the step (the replay's re-steppable record).
+        inputs = (input_record(a0), input_record(a1)) if self.trace else None
         return ({**lane, "state": state, "s0": s0, "s1": s1, "key": jax.random.key_data(key),
                  "done": lane["done"] | end},
-                newly, info.winner.astype(jnp.int32), state.time, info.terminated)
+                newly, info.winner.astype(jnp.int32), state.time, info.terminated, inputs)
 
     def _carry(self, lanes: int, queue: int, key_width: int):
         """The loop's starting carry (host zeros): every lane idle, no game finished."""
@@ -347,7 +350,7 @@ class _Program:
             c = self._refill(c, q)
             lanes = c["lanes"]
             g = jnp.maximum(lanes["game"], 0)
-            lanes, newly, winner, cycles, term = step(q["m0"][g], q["m1"][g], lanes)
+            lanes, newly, winner, cycles, term, inputs = step(q["m0"][g], q["m1"][g], lanes)
             newly = newly & (lanes["game"] >= 0)
             at = jnp.where(newly, lanes["game"], q["key_data"].shape[0])  # else dropped
             res = c["res"]
@@ -355,21 +358,21 @@ class _Program:
                    "cycles": res["cycles"].at[at].set(cycles, mode="drop"),
                    "terminated": res["terminated"].at[at].set(term, mode="drop"),
                    "finished": res["finished"].at[at].set(True, mode="drop")}
-            return {**c, "lanes": lanes, "res": res}
+            return {**c, "lanes": lanes, "res": res}, inputs
 
         if self.trace:
             def body(c, _):
-                c = advance(c)
-                s = c["lanes"]["state"]
-                snap = {k: getattr(s, k) for k in ("alive", "unit_type", "owner", "x", "y", "hp",
-                                                   "resources", "player_resources", "time")}
+                c, inputs = advance(c)
+                snap = {f"frame_{k}": v for k, v in snapshot(c["lanes"]["state"]).items()}
+                for seat, rec in enumerate(inputs):
+                    snap.update({f"input{seat}_{k}": v for k, v in rec.items()})
                 return c, snap
             return jax.lax.scan(body, carry, None, length=self.chunk_steps)
 
         def cond(c):
             return (c[1] < self.chunk_steps) & ~jnp.all(c[0]["res"]["finished"] | ~queued)
 
-        carry, _ = jax.lax.while_loop(cond, lambda c: (advance(c[0]), c[1] + 1),
+        carry, _ = jax.lax.while_loop(cond, lambda c: (advance(c[0])[0], c[1] + 1),
                                       (carry, jnp.zeros((), jnp.int32)))
         return carry, None
 
@@ -671,6 +674,7 @@ class Tournament:
         for key, batch in batches.items():
             queue[key[:2]] = max(queue.get(key[:2], 0), len(batch))
         trace_dir = self.out / "traces" / stem
+        frame0 = initial_frame(params) if cfg.save_traces else None
         for key, batch in batches.items():
             prog = programs[key[:2]]
             key_data = np.stack([game_key_data(cfg.seed, stem, g[4], g[5], g[3]) for g in batch])
@@ -685,17 +689,31 @@ class Tournament:
                         recs.append(make_record(stem, a, b, gi, p0, p1, winner[j], cycles[j],
                                                 terminated[j], "jax"))
                         if traces is not None:
-                            trace_dir.mkdir(parents=True, exist_ok=True)
                             n = int(cycles[j])
-                            np.savez_compressed(trace_dir / f"{a}_vs_{b}_g{gi}.npz",
-                                                agent_p0=p0, agent_p1=p1, winner=int(winner[j]),
-                                                **{k: v[:n, i] for k, v in traces.items()})
+                            save_game_trace(trace_dir / f"{a}_vs_{b}_g{gi}.npz", params,
+                                            frame0, {k: v[:n, i] for k, v in traces.items()},
+                                            p0, p1, int(winner[j]), stem,
+                                            {"game": gi, "terminated": bool(terminated[j]),
+                                             "seed": cfg.seed})
                 sink.write(recs)
                 if bar:
                     bar.update(len(recs), f"{stem} ({len(batch)} games in the batch)")
 
 
             prog.play(key_data, idx0, idx1, finished, queue=queue[key[:2]])
+
+
+def save_game_trace(path, params, frame0: dict, steps: dict, p0: str, p1: str, winner: int,
+                    map_name: str, meta: dict) -> Path:
+    """One game's version-2 trace (`jaxrts.replay.trace`) from the loop's per-step records
+    (`frame_*`: the state after each step, `input{seat}_*`: the inputs of the step) and the
+    map's initial frame."""
+    frames = {k[6:]: np.concatenate([np.asarray(frame0[k[6:]])[None], v])
+              for k, v in steps.items() if k.startswith("frame_")}
+    inputs = tuple({k[len(f"input{s}_"):]: v for k, v in steps.items()
+                    if k.startswith(f"input{s}_")} for s in (0, 1))
+    return save_trace(path, params=params, frames=frames, inputs=inputs, agent_p0=p0,
+                      agent_p1=p1, winner=winner, map_name=map_name, meta=meta)
 
 
 def run_tournament(config: TournamentConfig, output_dir=None, progress: bool = True,

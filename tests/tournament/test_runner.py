@@ -85,9 +85,14 @@ def test_full_run_writes_every_game_and_traces(full_run):
         if not r.terminated:  # reached the cycle limit: a draw
             assert r.cycles == CYCLES and r.winner == -1
         t = np.load(out / "traces" / "basesWorkers8x8A" / f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz")
-        assert t["time"].shape == (r.cycles,) and t["alive"].shape[0] == r.cycles
-        assert list(t["time"][:3]) == [1, 2, 3]
+        # Version 2 (jaxrts.replay.trace): frames from cycle 0, one input per step and seat.
+        assert int(t["version"]) == 2
+        assert t["frame_time"].shape == (r.cycles + 1,) and t["frame_alive"].shape[0] == r.cycles + 1
+        assert list(t["frame_time"][:3]) == [0, 1, 2]
         assert str(t["agent_p0"]) == r.agent_p0
+        for seat, name in enumerate((r.agent_p0, r.agent_p1)):
+            key = f"input{seat}_rows" if name == "rows" else f"input{seat}_unit"
+            assert t[key].shape[0] == r.cycles
 
 
 def test_trace_is_the_engine_game(full_run):
@@ -110,8 +115,8 @@ def test_trace_is_the_engine_game(full_run):
     step = jax.jit(lambda k, s: _one(params, k, s, p0, p1))
     for c in range(10):
         key, state = step(key, state)
-        np.testing.assert_array_equal(np.asarray(state.hp), t["hp"][c])
-        np.testing.assert_array_equal(np.asarray(state.x), t["x"][c])
+        np.testing.assert_array_equal(np.asarray(state.hp), t["frame_hp"][c + 1])
+        np.testing.assert_array_equal(np.asarray(state.x), t["frame_x"][c + 1])
 
 
 def _one(params, key, state, p0, p1):
@@ -124,6 +129,28 @@ def _one(params, key, state, p0, p1):
     a1, _ = p1(k1, params, state, (), 1)
     state, _ = game.step(params, state, a0, a1)
     return key, state
+
+
+def test_version2_traces_restep_to_every_recorded_cycle(full_run):
+    """Round trip: each saved game (list vs list, list vs rows, rows vs list), re-stepped
+    through `game.step` from the map's initial state and its recorded inputs alone (no agent,
+    no key), reproduces every recorded cycle, pending actions included."""
+    from jaxrts.replay.trace import FRAME_FIELDS, load_trace, restep
+
+    cfg, out, recs, _ = full_run
+    kinds, moved = set(), set()
+    for r in recs:
+        t = load_trace(out / "traces" / "basesWorkers8x8A" / f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz")
+        kinds.add((t.input_kind(0), t.input_kind(1)))
+        assert t.version == 2 and t.cycles == r.cycles and t.winner == r.winner
+        again = restep(t)
+        for k in FRAME_FIELDS:
+            np.testing.assert_array_equal(again[k], t.frames[k], err_msg=f"{r.key} {k}")
+        # Not trivially equal: the games' units were assigned actions, moved and were produced.
+        changed = {k for k in ("busy", "x", "alive") if (t.frames[k] != t.frames[k][0]).any()}
+        moved |= changed
+    assert moved == {"busy", "x", "alive"}
+    assert kinds == {("list", "list"), ("list", "rows"), ("rows", "list")}
 
 
 def test_resume_plays_only_the_missing_games(full_run, tmp_path):
@@ -145,7 +172,7 @@ def test_resume_plays_only_the_missing_games(full_run, tmp_path):
         if p.exists():
             a, b = np.load(p), np.load(out / "traces" / "basesWorkers8x8A" / name)
             for k in ("alive", "x", "y", "hp", "player_resources"):
-                np.testing.assert_array_equal(a[k], b[k])
+                np.testing.assert_array_equal(a[f"frame_{k}"], b[f"frame_{k}"])
     # Nothing left to play: a second resume plays nothing.
     stream = io.StringIO()
     Tournament(_config(tmp_path), jax_agents=_agents()).run(stream=stream)
