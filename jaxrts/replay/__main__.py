@@ -74,6 +74,9 @@ def main(argv=None) -> int:
     ap.add_argument("--sampling", choices=("deterministic", "stochastic"),
                     default="deterministic", help="how a checkpoint samples its actions")
     ap.add_argument("--trace-out", default=None, help="also keep a fresh game's trace here")
+    ap.add_argument("--xla-fast-compile", action="store_true",
+                    help="a fresh game compiled with compile_options.FAST_COMPILE (a shorter "
+                         "compile, a slower game: for short games)")
     ap.add_argument("--title", default=None)
     args = ap.parse_args(argv)
     try:
@@ -86,7 +89,8 @@ def main(argv=None) -> int:
                 ap.error("a fresh game needs --map")
             trace = fresh_game(*args.source, args.map, seed=args.seed,
                                max_cycles=args.max_cycles, sampling=args.sampling,
-                               trace_out=args.trace_out)
+                               trace_out=args.trace_out,
+                               xla_fast_compile=args.xla_fast_compile)
         else:
             ap.error("SOURCE is one trace file or two agents")
     except (OSError, ValueError) as e:

@@ -182,13 +182,6 @@ window.replay = {ready: false, error: null, draws: 0};
         continue;
       }
       glyph(u.type, u.x, u.y, owner(u.owner), false);
-      const b = hpBar(u.x, u.y, u.hp, M.maxHp[u.type]);
-      ctx.fillStyle = C.hp_lost; ctx.fillRect(b.x, b.y, b.w, b.h);
-      ctx.fillStyle = C.hp; ctx.fillRect(b.x, b.y, b.fill, b.h);
-      if (u.resources > 0) {
-        const q = Math.max(3, Math.floor(cs / 5));
-        ctx.fillStyle = C.resource; ctx.fillRect((u.x + 1) * cs - q - 1, (u.y + 1) * cs - q - 1, q, q);
-      }
     }
     // Pending actions on top of every unit.
     for (const u of units) {
@@ -203,6 +196,17 @@ window.replay = {ready: false, error: null, draws: 0};
       ctx.fillRect(u.x * cs + 2, (u.y + 1) * cs - 3, Math.round((cs - 4) * prog), 2);
       arrows.push({slot: u.slot, kind: ACTION_NAME[u.action], from: [u.x, u.y], to: [tx, ty],
                    progress: prog});
+    }
+    // Hp bars and carried resources last: no arrow ever hides them.
+    for (const u of units) {
+      if (u.type === RESOURCE) continue;
+      const b = hpBar(u.x, u.y, u.hp, M.maxHp[u.type]);
+      ctx.fillStyle = C.hp_lost; ctx.fillRect(b.x, b.y, b.w, b.h);
+      ctx.fillStyle = C.hp; ctx.fillRect(b.x, b.y, b.fill, b.h);
+      if (u.resources > 0) {
+        const q = Math.max(3, Math.floor(cs / 5));
+        ctx.fillStyle = C.resource; ctx.fillRect((u.x + 1) * cs - q - 1, (u.y + 1) * cs - q - 1, q, q);
+      }
     }
     const res = [at(RES, 0, fr), at(RES, 1, fr)];
     for (const p of [0, 1]) {

@@ -218,11 +218,13 @@ def _action(rec: dict):
     return ActionList(**{f: jnp.asarray(rec[f], jnp.int32) for f in LIST_FIELDS})
 
 
-def restep(trace: Trace) -> dict:
+def restep(trace: Trace, fast_compile: bool = False) -> dict:
     """Re-play a version-2 trace through `game.step` from the map's initial state and its
-    recorded inputs (one `lax.scan`); returns the frames `{field: (n + 1, ...)}` it gives."""
+    recorded inputs (one `lax.scan`); returns the frames `{field: (n + 1, ...)}` it gives.
+    `fast_compile`: `compile_options.FAST_COMPILE` (the engine is integer-only: same frames)."""
     import jax
 
+    from jaxrts.compile_options import jit
     from jaxrts.env import game
 
     if trace.inputs is None:
@@ -238,6 +240,6 @@ def restep(trace: Trace) -> dict:
         _, frames = jax.lax.scan(body, s0, (in0, in1))
         return snapshot(s0), frames
 
-    first, rest = jax.device_get(jax.jit(run)(params, *trace.inputs))
+    first, rest = jax.device_get(jit(run, fast=fast_compile)(params, *trace.inputs))
     return {k: np.concatenate([np.asarray(first[k])[None], np.asarray(rest[k])])
             for k in FRAME_FIELDS}

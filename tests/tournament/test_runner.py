@@ -143,7 +143,7 @@ def test_version2_traces_restep_to_every_recorded_cycle(full_run):
         t = load_trace(out / "traces" / "basesWorkers8x8A" / f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz")
         kinds.add((t.input_kind(0), t.input_kind(1)))
         assert t.version == 2 and t.cycles == r.cycles and t.winner == r.winner
-        again = restep(t)
+        again = restep(t, fast_compile=True)
         for k in FRAME_FIELDS:
             np.testing.assert_array_equal(again[k], t.frames[k], err_msg=f"{r.key} {k}")
         # Not trivially equal: the games' units were assigned actions, moved and were produced.
