@@ -1,7 +1,8 @@
 """`python -m jaxrts.tournament CONFIG.json`: run (or resume) a tournament and write its reports.
 
 Options: `--output-dir DIR` (instead of the config's), `--report-only` (analyse the CSV already
-there, play nothing), `--no-progress`. The config is validated before anything runs."""
+there, play nothing), `--no-progress`, `--all-replays` (index.html links a replay of every saved
+game, not only the first of each matchup and seat order). The config is validated before anything runs."""
 
 from __future__ import annotations
 
@@ -20,6 +21,9 @@ def main(argv=None) -> int:
     ap.add_argument("--output-dir", default=None)
     ap.add_argument("--report-only", action="store_true")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--all-replays", action="store_true",
+                    help="a replay page for every saved game (default: one per matchup and "
+                         "seat order)")
     args = ap.parse_args(argv)
     try:
         cfg = load_config(args.config, output_dir=args.output_dir)
@@ -28,7 +32,7 @@ def main(argv=None) -> int:
         print(f"invalid tournament config {args.config}: {e}", file=sys.stderr)
         return 2
     records = t.records() if args.report_only else t.run(progress=not args.no_progress)
-    files = write_reports(cfg, records, t.out)
+    files = write_reports(cfg, records, t.out, all_replays=args.all_replays)
     print(json.dumps({"games": len(records), "output_dir": str(t.out), **files}, indent=2))
     return 0
 

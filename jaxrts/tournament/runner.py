@@ -703,6 +703,12 @@ class Tournament:
             prog.play(key_data, idx0, idx1, finished, queue=queue[key[:2]])
 
 
+def trace_path(out_dir, record) -> Path:
+    """Where `save_traces` writes a game's trace: `traces/<map>/<a>_vs_<b>_g<game>.npz`."""
+    return (Path(out_dir) / "traces" / record.map
+            / f"{record.agent_a}_vs_{record.agent_b}_g{record.game}.npz")
+
+
 def save_game_trace(path, params, frame0: dict, steps: dict, p0: str, p1: str, winner: int,
                     map_name: str, meta: dict) -> Path:
     """One game's version-2 trace (`jaxrts.replay.trace`) from the loop's per-step records
@@ -717,12 +723,15 @@ def save_game_trace(path, params, frame0: dict, steps: dict, p0: str, p1: str, w
 
 
 def run_tournament(config: TournamentConfig, output_dir=None, progress: bool = True,
-                   report: bool = True, stream=None, jax_agents: dict | None = None):
-    """Run (or resume) a tournament and, by default, write its reports. Returns the records."""
+                   report: bool = True, stream=None, jax_agents: dict | None = None,
+                   all_replays: bool = False):
+    """Run (or resume) a tournament and, by default, write its reports (`all_replays`: a
+    replay page for every saved game, not one per matchup and seat order). Returns the
+    records."""
     t = Tournament(config, output_dir, jax_agents=jax_agents)
     records = t.run(progress=progress, stream=stream)
     if report:
         from jaxrts.tournament.report import write_reports
 
-        write_reports(config, records, t.out)
+        write_reports(config, records, t.out, all_replays=all_replays)
     return records

@@ -206,6 +206,35 @@ def test_reports_json_and_plots(full_run, tmp_path):
             assert data.startswith(b"\x89PNG") or data.startswith(b"%PDF")
 
 
+def test_index_html_standings_matrix_and_replays(full_run, tmp_path):
+    """index.html: the standings, the head-to-head matrix and a replay page per saved game —
+    by default the first game of each matchup and seat order, every one with all_replays."""
+    import dataclasses
+
+    from jaxrts.tournament.runner import trace_path
+
+    cfg, out, recs, _ = full_run
+    shutil.copytree(out / "traces", tmp_path / "traces")
+    shutil.copy(out / "tournament_config.json", tmp_path)
+    # A second game of every matchup and seat order (its trace a copy of the first's).
+    more = [dataclasses.replace(r, game=r.game + 2) for r in recs]
+    for r, m in zip(recs, more):
+        shutil.copy(trace_path(tmp_path, r), trace_path(tmp_path, m))
+    files = write_reports(cfg, recs + more, tmp_path)
+    page = (tmp_path / "index.html").read_text()
+    assert len(files["replays"]) == 6  # 3 matchups x 2 seat orders
+    for r in recs:
+        link = f"replays/basesWorkers8x8A/{r.agent_a}_vs_{r.agent_b}_g{r.game}.html"
+        assert f"href='{link}'" in page and (tmp_path / link).stat().st_size > 0
+        assert f"_g{r.game + 2}.html" not in page
+    assert page.count("<tr><td>") >= 3 and "Head-to-head" in page
+    for a in ("biased", "uniform", "rows"):
+        assert f"<th>{a}</th>" in page
+    files = write_reports(cfg, recs + more, tmp_path, all_replays=True)
+    assert len(files["replays"]) == 12
+    assert "_g2.html" in (tmp_path / "index.html").read_text()
+
+
 def test_report_of_an_incomplete_tournament_says_why(tmp_path):
     import json
 
@@ -218,6 +247,7 @@ def test_report_of_an_incomplete_tournament_says_why(tmp_path):
     rep = json.loads((tmp_path / "report.json").read_text())
     assert "every pair of agents needs at least one game" in rep["overall"]["incomplete"]
     assert "plots_skipped" in files
+    assert "Metrics incomplete" in (tmp_path / "index.html").read_text()
 
 
 def test_deterministic_pairs_play_one_game_per_seat_order(tmp_path):
