@@ -103,13 +103,15 @@ def make_evaluator(trainer: ppo.Trainer, bots: dict, names: tuple[str, ...], num
 
 
 def render_replay(trainer: ppo.Trainer, params, bots: dict, bot: str, path, seat: int = 0, key=None,
-                  greedy: bool = False, fps: float = 10.0) -> dict:
+                  greedy: bool = False, fps: float = 10.0, trace_path=None) -> dict:
     """Play one evaluation game (learner on `seat` against `bot`) and write it as a GIF.
 
     The game runs for the map's cycle cap inside one `lax.scan` recording every pre-step state;
     the frames are those up to the step that ended the game (the env resets right after it, so
-    the last frame is the board one cycle before the end). Returns the outcome."""
+    the last frame is the board one cycle before the end). Returns the outcome. `trace_path`:
+    also the game as a version-2 replay trace (`jaxrts.replay`, docs/REPLAYS.md)."""
     from jaxrts.env import render  # noqa: PLC0415
+    from jaxrts.replay import record  # noqa: PLC0415
 
     policy_fn, init = bots[bot]
     env = env_lib.SingleAgentEnv(trainer.batch.env_cfg, opponent=policy_fn, seat=f"p{seat}", opponent_init=init)
@@ -126,17 +128,26 @@ def render_replay(trainer: ppo.Trainer, params, bots: dict, bot: str, path, seat
             k_act, k_env = jax.random.split(k)
             batched = jax.tree.map(lambda x: x[None], obs)
             action, _, _ = trainer.policy.act(params, k_act, batched, greedy=greedy)
+            rec = (record.env_step_record(env, k_env, state, action[0], env_params, seat)
+                   if trace_path else None)
             obs2, state2, _, term, trunc, info = env.step(k_env, state, action[0], env_params)
-            return (obs2, state2), (state.game, term | trunc, info["winner"])
+            return (obs2, state2), (state.game, term | trunc, info["winner"], rec,
+                                    info["final_state"] if trace_path else None)
 
-        _, (games, done, winner) = jax.lax.scan(step, (obs, state), jax.random.split(key, steps))
-        return games, done, winner
+        _, out = jax.lax.scan(step, (obs, state), jax.random.split(key, steps))
+        return out
 
-    games, done, winner = jax.device_get(jit(play, trainer.config.xla_fast_compile)(params, key))
+    games, done, winner, inputs, finals = jax.device_get(
+        jit(play, trainer.config.xla_fast_compile)(params, key))
     end = int(np.argmax(done)) if done.any() else steps - 1
     seq = render.frames(games)[: end + 1]
     frames = render.save_gif(seq, env_params.game, path, fps=fps)
     w = int(winner[end]) if done.any() else -1
+    if trace_path:
+        names = ("learner", bot) if seat == 0 else (bot, "learner")
+        record.save_env_game(trace_path, env_params.game, inputs, finals, end + 1, names, w,
+                             {"map": Path(trainer.config.map).stem,
+                              "terminated": bool(done.any() and (w >= 0 or end + 1 < steps - 1))})
     return {"frames": frames, "length": end + 1, "winner": w,
             "result": "win" if w == seat else ("draw" if w < 0 else "loss")}
 
@@ -241,7 +252,8 @@ def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None
         if config.replay_gif and update >= config.num_updates:
             replay = render_replay(trainer, runner.params, bots, names[0], config.replay_gif,
                                    seat=0, key=_eval_key(config, -2 & 0x7FFFFFFF),
-                                   greedy=config.eval_deterministic)
+                                   greedy=config.eval_deterministic,
+                                   trace_path=run_dir / "replays" / f"final_vs_{names[0]}.npz")
             if stream is not None:
                 stream.write(f"replay: {config.replay_gif} ({replay['frames']} frames, {replay['result']} "
                              f"vs {names[0]} in {replay['length']} steps)\n")

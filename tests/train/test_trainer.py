@@ -54,6 +54,12 @@ def test_resumed_run_is_bit_identical(tmp_path):
     run_dir = tmp_path / "full"
     assert load_config(run_dir) == cfg.replace(exp_name="full", replay_gif=str(gif))
     assert gif.stat().st_size > 0 and "replay:" in out.getvalue()
+    # The replay game is also a version-2 trace that re-steps to every recorded cycle.
+    from jaxrts.replay.trace import load_trace, restep
+    trace = load_trace(run_dir / "replays" / "final_vs_passiveAI.npz")
+    assert (trace.agent_p0, trace.input_kind(0), trace.input_kind(1)) == ("learner", "rows", "list")
+    again = restep(trace, fast_compile=True)
+    assert all(np.array_equal(again[k], v) for k, v in trace.frames.items())
     assert list((run_dir / "tb").glob("events.out.tfevents.*"))
     hist = json.loads((run_dir / T.HISTORY_FILE).read_text())
     assert [h["update"] for h in hist] == [1, 2, 3] and "eval/passiveAI" in hist[1]
