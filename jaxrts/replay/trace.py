@@ -22,7 +22,7 @@ import numpy as np
 
 __all__ = ["VERSION", "UNIT_FIELDS", "V1_UNIT_FIELDS", "LIST_FIELDS", "Trace", "snapshot",
            "input_record", "initial_frame", "save_trace", "load_trace", "restep",
-           "frames_from_states"]
+           "frames_from_states", "pack_lists", "concat_steps"]
 
 VERSION = 2
 # Per-slot fields of a frame (GameState names). V1 traces hold the first seven.
@@ -68,6 +68,44 @@ def frames_from_states(states) -> dict:
     import jax
 
     return {k: np.asarray(v) for k, v in jax.device_get(snapshot(states)).items()}
+
+
+def pack_lists(rec: dict, axis: int = -1) -> dict:
+    """Host records with each seat's action-list entries packed: the used entries (`unit >=
+    0`) first, in list order, and the list cut to the longest use. `issue_action_list` skips
+    an unused entry, so the packed list issues exactly as the full one; a bot's list is
+    mostly unused capacity (one entry per slot), which would otherwise be most of a trace."""
+    out = dict(rec)
+    for seat in (0, 1):
+        key = f"input{seat}_unit"
+        if key not in rec:
+            continue
+        unit = np.asarray(rec[key])
+        order = np.argsort(unit < 0, axis=axis, kind="stable")
+        k = max(1, int((unit >= 0).sum(axis=axis).max(initial=0)))
+        for f in LIST_FIELDS:
+            v = np.take_along_axis(np.asarray(rec[f"input{seat}_{f}"]), order, axis=axis)
+            out[f"input{seat}_{f}"] = np.take(v, np.arange(k), axis=axis)
+    return out
+
+
+def concat_steps(chunks: list, axis: int = -1) -> dict:
+    """Concatenate per-chunk step records along their first axis, padding packed lists to the
+    longest (`unit` -1, the other fields 0: unused entries)."""
+    out = {}
+    for k in chunks[0]:
+        parts = [np.asarray(c[k]) for c in chunks]
+        width = max(p.shape[axis] for p in parts)
+        if any(p.shape[axis] != width for p in parts):
+            fill = -1 if k.endswith("_unit") else 0
+            padded = []
+            for p in parts:
+                pad = [(0, 0)] * p.ndim
+                pad[axis] = (0, width - p.shape[axis])
+                padded.append(np.pad(p, pad, constant_values=fill))
+            parts = padded
+        out[k] = np.concatenate(parts)
+    return out
 
 
 def _params_leaves(params) -> dict:
@@ -146,7 +184,19 @@ def save_trace(path, *, params, frames: dict, inputs: tuple, agent_p0: str, agen
            "winner": np.int32(winner), "map": map_name,
            "terrain": np.asarray(params.terrain)[:h, :w].astype(np.int8),
            "meta": json.dumps(meta or {})}
-    out.update({f"frame_{k}": np.asarray(frames[k]) for k in FRAME_FIELDS})
+    # Slots past the last one ever alive never change (no unit ever stood in them): stored
+    # once, as their frame-0 values (`tail_*`), not once per cycle.
+    ever = np.nonzero(np.asarray(frames["alive"]).any(axis=0))[0]
+    used = int(ever[-1]) + 1 if ever.size else 0
+    if not all((np.asarray(frames[k])[:, used:] == np.asarray(frames[k])[:1, used:]).all()
+               for k in UNIT_FIELDS):
+        used = int(np.asarray(frames["alive"]).shape[1])
+    for k in FRAME_FIELDS:
+        v = np.asarray(frames[k])
+        if k in UNIT_FIELDS:
+            out[f"tail_{k}"] = v[0, used:]
+            v = v[:, :used]
+        out[f"frame_{k}"] = v
     for seat, rec in enumerate(inputs):
         out.update({f"input{seat}_{k}": np.asarray(v) for k, v in rec.items()})
     out.update(_params_leaves(params))
@@ -200,6 +250,11 @@ def load_trace(path, map_path=None) -> Trace:
     if version != VERSION:
         raise ValueError(f"{path}: trace version {version} (this reader knows 1 and 2)")
     frames = {k: z[f"frame_{k}"] for k in FRAME_FIELDS}
+    for k in UNIT_FIELDS:  # the never-used slots, constant
+        tail = z[f"tail_{k}"]
+        if tail.size:
+            frames[k] = np.concatenate(
+                [frames[k], np.broadcast_to(tail, (frames[k].shape[0],) + tail.shape)], axis=1)
     inputs = tuple({k[len(f"input{s}_"):]: v for k, v in z.items()
                     if k.startswith(f"input{s}_")} for s in (0, 1))
     terrain = z["terrain"]

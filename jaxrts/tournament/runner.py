@@ -43,7 +43,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from jaxrts.replay.trace import initial_frame, input_record, save_trace, snapshot
+from jaxrts.replay.trace import (concat_steps, initial_frame, input_record, pack_lists,
+                                 save_trace, snapshot)
 from jaxrts.tournament.config import ConfigError, TournamentConfig, map_stem
 
 __all__ = ["CSV_FIELDS", "GameRecord", "Progress", "read_results", "run_tournament", "schedule",
@@ -408,14 +409,14 @@ class _Program:
         snaps = []
         while not reported.all():
             carry, snap = self._chunk(carry, q, *scalar["0"], *scalar["1"])
-            if snap is not None:
-                snaps.append(jax.device_get(snap))
+            if snap is not None:  # (steps, lanes, ...): lists packed per chunk (host memory)
+                snaps.append(pack_lists(jax.device_get(snap)))
             res = jax.device_get(carry["res"])
             new = np.nonzero(res["finished"][:n] & ~reported)[0]
             if new.size:
                 traces = None
                 if self.trace:
-                    traces = {k: np.concatenate([s[k] for s in snaps]) for k in snaps[0]}
+                    traces = concat_steps(snaps)
                 on_finished(new, res["winner"][new], res["cycles"][new], res["terminated"][new],
                             traces)
                 reported[new] = True
@@ -714,6 +715,7 @@ def save_game_trace(path, params, frame0: dict, steps: dict, p0: str, p1: str, w
     """One game's version-2 trace (`jaxrts.replay.trace`) from the loop's per-step records
     (`frame_*`: the state after each step, `input{seat}_*`: the inputs of the step) and the
     map's initial frame."""
+    steps = pack_lists(steps)  # this game's own longest list
     frames = {k[6:]: np.concatenate([np.asarray(frame0[k[6:]])[None], v])
               for k, v in steps.items() if k.startswith("frame_")}
     inputs = tuple({k[len(f"input{s}_"):]: v for k, v in steps.items()

@@ -110,13 +110,15 @@ def test_trace_is_the_engine_game(full_run):
     state = game.init(params)
     key = jax.random.wrap_key_data(game_key_data(cfg.seed, "basesWorkers8x8A", r.agent_p0,
                                                  r.agent_p1, r.game))
-    t = np.load(out / "traces" / "basesWorkers8x8A" / f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz")
+    from jaxrts.replay.trace import load_trace
+
+    t = load_trace(out / "traces" / "basesWorkers8x8A" / f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz")
     p0, p1 = agents[r.agent_p0].policy, agents[r.agent_p1].policy
     step = jax.jit(lambda k, s: _one(params, k, s, p0, p1))
     for c in range(10):
         key, state = step(key, state)
-        np.testing.assert_array_equal(np.asarray(state.hp), t["frame_hp"][c + 1])
-        np.testing.assert_array_equal(np.asarray(state.x), t["frame_x"][c + 1])
+        np.testing.assert_array_equal(np.asarray(state.hp), t.frames["hp"][c + 1])
+        np.testing.assert_array_equal(np.asarray(state.x), t.frames["x"][c + 1])
 
 
 def _one(params, key, state, p0, p1):
