@@ -37,8 +37,10 @@ def fresh_game(agent0: str, agent1: str, map_path: str, *, seed: int = 0,
 
     a, b = _agent_entry(agent0), _agent_entry(agent1)
     names = [x if isinstance(x, str) else x["name"] for x in (a, b)]
-    if names[0] == names[1]:
-        raise ValueError(f"two different agents are needed, got {names[0]!r} twice")
+    if names[0] == names[1]:  # one agent on both seats: a tournament's names are unique
+        b = {"name": names[1] + "-p1", "type": "jax", "bot": b} if isinstance(b, str) else {
+            **b, "name": names[1] + "-p1"}
+        names[1] += "-p1"
     for n in (agent0, agent1):
         if n.startswith("java:"):
             raise ValueError(f"{n}: Java games are played in the Java engine and record no "

@@ -36,8 +36,8 @@ HP_LOST = COLORS["hp_lost"]
 
 
 def cell_size_for(width: int, height: int) -> int:
-    """The board's cell size in px: about 768 px for the longer side, 10 to 48 px a cell."""
-    return int(max(10, min(48, 768 // max(width, height))))
+    """The board's cell size in px: about 640 px for the longer side, 10 to 48 px a cell."""
+    return int(max(10, min(48, 640 // max(width, height))))
 
 
 def _changes(a: np.ndarray):
