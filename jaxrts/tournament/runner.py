@@ -694,7 +694,7 @@ class Tournament:
                             save_game_trace(trace_dir / f"{a}_vs_{b}_g{gi}.npz", params,
                                             frame0, {k: v[:n, i] for k, v in traces.items()},
                                             p0, p1, int(winner[j]), stem,
-                                            {"game": gi, "terminated": bool(terminated[j]),
+                                            {"terminated": bool(terminated[j]),
                                              "seed": cfg.seed})
                 sink.write(recs)
                 if bar:
