@@ -210,7 +210,6 @@ def test_a_version1_trace_opens_without_arrows(driver, game):
     """A trace as today's tournament wrote it before version 2 (post-step states only, no map,
     no inputs) opens: its map is found from the directory name, the units are drawn, no arrow."""
     from jaxrts.replay.trace import V1_UNIT_FIELDS, load_trace
-    from jaxrts.replay.viewer import write_html
 
     t = game["trace"]
     d = game["out"] / "v1" / "traces" / STEM
@@ -221,11 +220,15 @@ def test_a_version1_trace_opens_without_arrows(driver, game):
     v1 = load_trace(d / "WorkerRush_vs_LightRush_g0.npz")
     assert v1.version == 1 and v1.inputs is None and v1.cycles == t.cycles
     np.testing.assert_array_equal(v1.terrain, t.terrain)
-    page = write_html(v1, game["out"] / "v1.html")
+    from jaxrts.replay.__main__ import main
+
+    page = game["out"] / "v1.html"  # through the command, SOURCE a trace file
+    assert main([str(d / "WorkerRush_vs_LightRush_g0.npz"), "--out", str(page)]) == 0
     _open(driver, page)
+    assert driver.execute_script("return window.replay.meta.pending") is False
     f = 30  # frame 29 of a version-1 trace is cycle 30
-    d = _slide(driver, f - 1)
-    assert d["cycle"] == f and d["arrows"] == []
+    drawn = _slide(driver, f - 1)
+    assert drawn["cycle"] == f and drawn["arrows"] == []
     want = _engine_units(game["frames"], f)
-    assert {u["slot"]: (u["x"], u["y"], u["hp"]) for u in d["units"]} == {
+    assert {u["slot"]: (u["x"], u["y"], u["hp"]) for u in drawn["units"]} == {
         s: (w["x"], w["y"], w["hp"]) for s, w in want.items()}
