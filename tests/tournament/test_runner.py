@@ -85,9 +85,14 @@ def test_full_run_writes_every_game_and_traces(full_run):
         if not r.terminated:  # reached the cycle limit: a draw
             assert r.cycles == CYCLES and r.winner == -1
         t = np.load(out / "traces" / "basesWorkers8x8A" / f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz")
-        assert t["time"].shape == (r.cycles,) and t["alive"].shape[0] == r.cycles
-        assert list(t["time"][:3]) == [1, 2, 3]
+        # Version 2 (jaxrts.replay.trace): frames from cycle 0, one input per step and seat.
+        assert int(t["version"]) == 2
+        assert t["frame_time"].shape == (r.cycles + 1,) and t["frame_alive"].shape[0] == r.cycles + 1
+        assert list(t["frame_time"][:3]) == [0, 1, 2]
         assert str(t["agent_p0"]) == r.agent_p0
+        for seat, name in enumerate((r.agent_p0, r.agent_p1)):
+            key = f"input{seat}_rows" if name == "rows" else f"input{seat}_unit"
+            assert t[key].shape[0] == r.cycles
 
 
 def test_trace_is_the_engine_game(full_run):
@@ -105,13 +110,15 @@ def test_trace_is_the_engine_game(full_run):
     state = game.init(params)
     key = jax.random.wrap_key_data(game_key_data(cfg.seed, "basesWorkers8x8A", r.agent_p0,
                                                  r.agent_p1, r.game))
-    t = np.load(out / "traces" / "basesWorkers8x8A" / f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz")
+    from jaxrts.replay.trace import load_trace
+
+    t = load_trace(out / "traces" / "basesWorkers8x8A" / f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz")
     p0, p1 = agents[r.agent_p0].policy, agents[r.agent_p1].policy
     step = jax.jit(lambda k, s: _one(params, k, s, p0, p1))
     for c in range(10):
         key, state = step(key, state)
-        np.testing.assert_array_equal(np.asarray(state.hp), t["hp"][c])
-        np.testing.assert_array_equal(np.asarray(state.x), t["x"][c])
+        np.testing.assert_array_equal(np.asarray(state.hp), t.frames["hp"][c + 1])
+        np.testing.assert_array_equal(np.asarray(state.x), t.frames["x"][c + 1])
 
 
 def _one(params, key, state, p0, p1):
@@ -124,6 +131,28 @@ def _one(params, key, state, p0, p1):
     a1, _ = p1(k1, params, state, (), 1)
     state, _ = game.step(params, state, a0, a1)
     return key, state
+
+
+def test_version2_traces_restep_to_every_recorded_cycle(full_run):
+    """Round trip: each saved game (list vs list, list vs rows, rows vs list), re-stepped
+    through `game.step` from the map's initial state and its recorded inputs alone (no agent,
+    no key), reproduces every recorded cycle, pending actions included."""
+    from jaxrts.replay.trace import FRAME_FIELDS, load_trace, restep
+
+    cfg, out, recs, _ = full_run
+    kinds, moved = set(), set()
+    for r in recs:
+        t = load_trace(out / "traces" / "basesWorkers8x8A" / f"{r.agent_a}_vs_{r.agent_b}_g{r.game}.npz")
+        kinds.add((t.input_kind(0), t.input_kind(1)))
+        assert t.version == 2 and t.cycles == r.cycles and t.winner == r.winner
+        again = restep(t, fast_compile=True)
+        for k in FRAME_FIELDS:
+            np.testing.assert_array_equal(again[k], t.frames[k], err_msg=f"{r.key} {k}")
+        # Not trivially equal: the games' units were assigned actions, moved and were produced.
+        changed = {k for k in ("busy", "x", "alive") if (t.frames[k] != t.frames[k][0]).any()}
+        moved |= changed
+    assert moved == {"busy", "x", "alive"}
+    assert kinds == {("list", "list"), ("list", "rows"), ("rows", "list")}
 
 
 def test_resume_plays_only_the_missing_games(full_run, tmp_path):
@@ -145,7 +174,7 @@ def test_resume_plays_only_the_missing_games(full_run, tmp_path):
         if p.exists():
             a, b = np.load(p), np.load(out / "traces" / "basesWorkers8x8A" / name)
             for k in ("alive", "x", "y", "hp", "player_resources"):
-                np.testing.assert_array_equal(a[k], b[k])
+                np.testing.assert_array_equal(a[f"frame_{k}"], b[f"frame_{k}"])
     # Nothing left to play: a second resume plays nothing.
     stream = io.StringIO()
     Tournament(_config(tmp_path), jax_agents=_agents()).run(stream=stream)
@@ -179,6 +208,35 @@ def test_reports_json_and_plots(full_run, tmp_path):
             assert data.startswith(b"\x89PNG") or data.startswith(b"%PDF")
 
 
+def test_index_html_standings_matrix_and_replays(full_run, tmp_path):
+    """index.html: the standings, the head-to-head matrix and a replay page per saved game —
+    by default the first game of each matchup and seat order, every one with all_replays."""
+    import dataclasses
+
+    from jaxrts.tournament.runner import trace_path
+
+    cfg, out, recs, _ = full_run
+    shutil.copytree(out / "traces", tmp_path / "traces")
+    shutil.copy(out / "tournament_config.json", tmp_path)
+    # A second game of every matchup and seat order (its trace a copy of the first's).
+    more = [dataclasses.replace(r, game=r.game + 2) for r in recs]
+    for r, m in zip(recs, more):
+        shutil.copy(trace_path(tmp_path, r), trace_path(tmp_path, m))
+    files = write_reports(cfg, recs + more, tmp_path)
+    page = (tmp_path / "index.html").read_text()
+    assert len(files["replays"]) == 6  # 3 matchups x 2 seat orders
+    for r in recs:
+        link = f"replays/basesWorkers8x8A/{r.agent_a}_vs_{r.agent_b}_g{r.game}.html"
+        assert f"href='{link}'" in page and (tmp_path / link).stat().st_size > 0
+        assert f"_g{r.game + 2}.html" not in page
+    assert page.count("<tr><td>") >= 3 and "Head-to-head" in page
+    for a in ("biased", "uniform", "rows"):
+        assert f"<th>{a}</th>" in page
+    files = write_reports(cfg, recs + more, tmp_path, all_replays=True)
+    assert len(files["replays"]) == 12
+    assert "_g2.html" in (tmp_path / "index.html").read_text()
+
+
 def test_report_of_an_incomplete_tournament_says_why(tmp_path):
     import json
 
@@ -191,6 +249,7 @@ def test_report_of_an_incomplete_tournament_says_why(tmp_path):
     rep = json.loads((tmp_path / "report.json").read_text())
     assert "every pair of agents needs at least one game" in rep["overall"]["incomplete"]
     assert "plots_skipped" in files
+    assert "Metrics incomplete" in (tmp_path / "index.html").read_text()
 
 
 def test_deterministic_pairs_play_one_game_per_seat_order(tmp_path):
