@@ -262,7 +262,7 @@ def test_bad_input_is_named(p8):
     env = env_lib.SelfPlayEnv()
     params = env_lib.make_params(p8)
     obs, state = env.reset(jax.random.PRNGKey(0), params)
-    with pytest.raises(ValueError, match=r"action must have shape \(2, 64, 7\)"):
+    with pytest.raises(ValueError, match=r"action: AgentRows.rows must have shape \(2, 64, 7\)"):
         env.step(jax.random.PRNGKey(0), state, jnp.zeros((64, 7), jnp.int32), params)
 
 
