@@ -628,12 +628,20 @@ def translate(key, params: GameParams, state: GameState, bs: CoacState, player, 
     is_random = n_ok >= 2
     ov = bs.override.astype(jnp.int32)
     rnd_dir = jnp.where(is_random, jnp.where(ov >= 0, jnp.where(ov < 4, ov, -1), drawn), fixed)
+    # Override NONE on a random branch: Java's list shows NONE(1) for the unit, i.e. its drawn
+    # move (allowed, so at least two were) clashed with a desire accepted before it and was
+    # dropped to the fill. The loop re-creates that: the first allowed move whose cell an
+    # accepted desire holds (any such move reserves the same for the later units, as the
+    # accepted desire already blocks that cell), else NONE(1).
+    forced_none = is_random & (ov == OVERRIDE_NONE)
+    rnd_pos = (x + y * params.width + params.width)[:, None] + (
+        DIR_DX_J + DIR_DY_J * params.width)[None, :]
 
     utype = bs.utype.astype(jnp.int32)
     table = jnp.stack([x, y, gx, gy, grange, wants_path.astype(jnp.int32), alt_type, alt_dir,
                        utype, (kind == K_TRAIN).astype(jnp.int32), rnd_dir,
                        is_random.astype(jnp.int32), (kind == K_BUILD).astype(jnp.int32),
-                       is_att.astype(jnp.int32)], axis=-1)
+                       is_att.astype(jnp.int32), forced_none.astype(jnp.int32)], axis=-1)
     count = jnp.sum(execs).astype(jnp.int32)
     exec_order = P.argsort_valid(bs.seq, execs)
 
@@ -643,7 +651,9 @@ def translate(key, params: GameParams, state: GameState, bs: CoacState, player, 
         s = exec_order[jnp.minimum(i, n - 1)]
         row = table[s]
         (ux, uy, tgx, tgy, trange, tpath, ttype, tdir, tutype, is_train, rdir, rrand, is_build,
-         is_attack) = (row[k] for k in range(table.shape[-1]))
+         is_attack, fnone) = (row[k] for k in range(table.shape[-1]))
+        clash = rnd_ok[s] & jnp.any(rnd_pos[s][:, None] == pa_pos[None, :], axis=1)
+        rdir = jnp.where(fnone > 0, jnp.where(jnp.any(clash), jnp.argmax(clash), -1), rdir)
         pathing = active & (tpath > 0)
         step_dir, _ = astar(params, blocked0 | ru, ux, uy, tgx, tgy, trange, pathing)
         found = pathing & (step_dir >= 0)

@@ -79,6 +79,15 @@ for _name, _policy in RANDOM_BOTS.items():
     BOTS[_name] = Bot(name=_name, policy=_policy, init_bot_state=init_bot_state,
                       java_class=_RANDOM_JAVA.get(_name, "ai." + _name), deterministic=False)
 
+# CoacAI (spec §5.1): deterministic but for `CoacAttack`'s random fallback (agents/coac.py).
+from jaxrts.agents import coac as _coac  # noqa: E402
+
+COAC = Bot(name="CoacAI", policy=_coac.policy, init_bot_state=_coac.init_bot_state,
+           java_class="ai.coac.CoacAI", deterministic=False)
+for _name in ("CoacAI", "coacAI", "ai.coac.CoacAI"):
+    BOTS[_name] = Bot(name=_name, policy=COAC.policy, init_bot_state=COAC.init_bot_state,
+                      java_class=COAC.java_class, deterministic=False)
+
 _LOWER = {k.lower(): k for k in BOTS}
 
 
