@@ -19,6 +19,7 @@ after `--java-warmup` untimed ones (JIT warm-up); the Python↔Java calls are in
 
     python benchmarks/bots_throughput.py --quick          # smoke run
     python benchmarks/bots_throughput.py                  # the run in docs/BENCHMARKS.md
+    python benchmarks/bots_throughput.py --coac           # CoacAI vs CoacAI, 1/256/1024 games
 """
 
 from __future__ import annotations
@@ -41,17 +42,21 @@ def jax_run(map_path, bot0, bot1, num_envs, cycles, repeats):
     from jaxrts.env.maps import load_map
 
     params = load_map(map_path)
-    s0, s1 = registry.get_bot(bot0).spec, registry.get_bot(bot1).spec
-    fn = jax.jit(runner.rollout, static_argnames=("num_envs", "num_cycles"))
+    # A deterministic bot travels as its BotSpec; a bot with its own memory (CoacAI) as its
+    # registry entry, closed over (runner.rollout takes either).
+    b0, b1 = (registry.get_bot(b) for b in (bot0, bot1))
+    s0, s1 = (b.spec if b.spec is not None else b for b in (b0, b1))
+    fn = jax.jit(lambda params, key: runner.rollout(params, s0, s1, num_envs=num_envs,
+                                                     num_cycles=cycles, key=key))
     key = jax.random.PRNGKey(0)
     t0 = time.perf_counter()
-    out = fn(params, s0, s1, num_envs=num_envs, num_cycles=cycles, key=key)
+    out = fn(params, key)
     jax.block_until_ready(out)
     first = time.perf_counter() - t0
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = fn(params, s0, s1, num_envs=num_envs, num_cycles=cycles, key=key)
+        out = fn(params, key)
         jax.block_until_ready(out)
         times.append(time.perf_counter() - t0)
     t = statistics.median(times)
@@ -108,7 +113,11 @@ def main():
     ap.add_argument("--java-cycles", type=int, default=3000)
     ap.add_argument("--java-warmup", type=int, default=2000)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--coac", action="store_true",
+                    help="CoacAI's bot loop: CoacAI vs CoacAI at 1, 256 and 1024 games")
     args = ap.parse_args()
+    if args.coac:
+        args.bots, args.envs = ["CoacAI", "CoacAI"], [1, 256, 1024]
     if args.quick:
         args.envs, args.cycles, args.work, args.repeats = [1, 16], 100, 1600, 1
         args.java_cycles, args.java_warmup = 500, 200

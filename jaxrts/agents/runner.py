@@ -8,7 +8,8 @@ which `maps.load_map` sets from `maps.map_max_cycles`); a stopped game is frozen
 go on, and the loop ends when every game has stopped.
 
 A bot is a `rush.BotSpec` (deterministic bots; a spec with a leading batch axis gives every game
-its own bot, so a whole pairing matrix is one call) or any policy callable
+its own bot, so a whole pairing matrix is one call), a `registry.Bot` (its spec, or its policy
+with its own `init_bot_state`, e.g. CoacAI) or any policy callable
 `policy(key, params, state, bot_state, player) -> (ActionList, bot_state)` (e.g. the random bots).
 
 With `record=True` every cycle also leaves three fingerprints per game (both action lists and the
@@ -112,12 +113,19 @@ class GamesResult(NamedTuple):
 
 
 def _as_policy(bot):
-    """`(policy(spec, key, params, state, bs, player), spec or None)`."""
+    """`(policy(spec, key, params, state, bs, player), spec or None, init_bot_state)`. A bot
+    with a memory of its own (a `registry.Bot` without a spec, e.g. CoacAI) brings its
+    `init_bot_state`; a plain callable gets the abstraction table's (which it may ignore)."""
     if isinstance(bot, BotSpec):
-        return (lambda spec, *a: scripted_policy(spec, *a)), bot
+        return (lambda spec, *a: scripted_policy(spec, *a)), bot, init_bot_state
+    if hasattr(bot, "policy") and hasattr(bot, "init_bot_state"):
+        if getattr(bot, "spec", None) is not None:
+            return _as_policy(bot.spec)
+        return (lambda spec, *a: bot.policy(*a)), None, bot.init_bot_state
     if callable(bot):
-        return (lambda spec, *a: bot(*a)), None
-    raise TypeError(f"a bot must be a rush.BotSpec or a policy callable, got {type(bot)!r}")
+        return (lambda spec, *a: bot(*a)), None, init_bot_state
+    raise TypeError(f"a bot must be a rush.BotSpec or a policy callable (or a registry.Bot), "
+                    f"got {type(bot)!r}")
 
 
 def _batch_spec(spec, num_envs):
@@ -138,8 +146,8 @@ def play_games(params: GameParams, bot0, bot1, num_envs: int, key=None,
     batched_params = params.width.ndim == 1
     if max_cycles is None:
         max_cycles = int(jnp.max(params.max_cycles))
-    p0, spec0 = _as_policy(bot0)
-    p1, spec1 = _as_policy(bot1)
+    p0, spec0, init0 = _as_policy(bot0)
+    p1, spec1, init1 = _as_policy(bot1)
     spec0, spec1 = _batch_spec(spec0, num_envs), _batch_spec(spec1, num_envs)
     p_axis = 0 if batched_params else None
     s0_axis = None if spec0 is None else 0
@@ -158,11 +166,11 @@ def play_games(params: GameParams, bot0, bot1, num_envs: int, key=None,
         return new, bs0, bs1, stop, info.winner, info.terminated, fp
 
     step_all = vmap_games(one_cycle, in_axes=(p_axis, s0_axis, s1_axis, 0, 0, 0, 0))
-    init_one = lambda params: (game.init(params), init_bot_state(params))  # noqa: E731
+    init_one = lambda params: (game.init(params), init0(params), init1(params))  # noqa: E731
     if batched_params:
-        state, bs = jax.vmap(init_one)(params)
+        state, bs0, bs1 = jax.vmap(init_one)(params)
     else:
-        state, bs = jax.vmap(lambda _: init_one(params))(jnp.arange(num_envs))
+        state, bs0, bs1 = jax.vmap(lambda _: init_one(params))(jnp.arange(num_envs))
     done = jnp.zeros((num_envs,), bool)
     winner = jnp.full((num_envs,), -1, jnp.int8)
     over = jnp.zeros((num_envs,), bool)
@@ -188,7 +196,7 @@ def play_games(params: GameParams, bot0, bot1, num_envs: int, key=None,
         over = jnp.where(done, over, term)
         return t + 1, key, state, bs0, bs1, done | stop, winner, over, fps
 
-    c = (jnp.int32(0), key, state, bs, bs, done, winner, over, fps)
+    c = (jnp.int32(0), key, state, bs0, bs1, done, winner, over, fps)
     _, _, state, _, _, done, winner, over, fps = jax.lax.while_loop(cond, body, c)
     return GamesResult(winner=winner, cycles=state.time, over=over,
                        fingerprints=fps if record else None)
@@ -221,10 +229,10 @@ def rollout(params: GameParams, bot0, bot1, num_envs: int, num_cycles: int, key=
     benchmark times. `params` is one map (shared). Static: the bots, `num_envs`, `num_cycles`."""
     if key is None:
         key = jax.random.PRNGKey(0)
-    p0, spec0 = _as_policy(bot0)
-    p1, spec1 = _as_policy(bot1)
+    p0, spec0, init0 = _as_policy(bot0)
+    p1, spec1, init1 = _as_policy(bot1)
     spec0, spec1 = _batch_spec(spec0, num_envs), _batch_spec(spec1, num_envs)
-    fresh_bs = init_bot_state(params)
+    fresh_bs0, fresh_bs1 = init0(params), init1(params)
 
     def one_cycle(spec0, spec1, state, bs0, bs1, key):
         k0, k1 = jax.random.split(key)
@@ -233,8 +241,8 @@ def rollout(params: GameParams, bot0, bot1, num_envs: int, num_cycles: int, key=
         new, info = game.step(params, state, a0, a1)
         done = info.terminated | info.truncated
         new = game.reset_where(params, new, done)
-        bs0 = jax.tree.map(lambda f, b: jnp.where(done, f, b), fresh_bs, bs0)
-        bs1 = jax.tree.map(lambda f, b: jnp.where(done, f, b), fresh_bs, bs1)
+        bs0 = jax.tree.map(lambda f, b: jnp.where(done, f, b), fresh_bs0, bs0)
+        bs1 = jax.tree.map(lambda f, b: jnp.where(done, f, b), fresh_bs1, bs1)
         return new, bs0, bs1, done, info.terminated & (info.winner == 0), \
             info.terminated & (info.winner == 1)
 
@@ -242,7 +250,8 @@ def rollout(params: GameParams, bot0, bot1, num_envs: int, num_cycles: int, key=
                                               None if spec1 is None else 0, 0, 0, 0, 0))
     if state is None:
         state = jax.vmap(lambda _: game.init(params))(jnp.arange(num_envs))
-    bs = jax.vmap(lambda _: fresh_bs)(jnp.arange(num_envs))
+    bs0 = jax.vmap(lambda _: fresh_bs0)(jnp.arange(num_envs))
+    bs1 = jax.vmap(lambda _: fresh_bs1)(jnp.arange(num_envs))
 
     def body(c, _):
         key, state, bs0, bs1, fin, w0, w1 = c
@@ -252,6 +261,6 @@ def rollout(params: GameParams, bot0, bot1, num_envs: int, num_cycles: int, key=
         return (key, state, bs0, bs1, fin + jnp.sum(done), w0 + jnp.sum(a), w1 + jnp.sum(b)), None
 
     z = jnp.zeros((), jnp.int32)
-    (_, state, _, _, fin, w0, w1), _ = jax.lax.scan(body, (key, state, bs, bs, z, z, z), None,
+    (_, state, _, _, fin, w0, w1), _ = jax.lax.scan(body, (key, state, bs0, bs1, z, z, z), None,
                                                     length=num_cycles)
     return RolloutResult(finished=fin, wins0=w0, wins1=w1, state=state)

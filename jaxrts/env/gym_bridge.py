@@ -9,7 +9,7 @@ A MicroRTS-Py / CleanRL training script (written for gym-microrts 0.6.0 and stab
     from jaxrts.env.gym_bridge import microrts_ai
 
 (its `gym.spaces` become `gymnasium.spaces`, and an `ai2s` bot that jaxrts has not ported, such
-as `coacAI`, is refused at construction, named). The constructor takes gym-microrts 0.6.0's
+as `naiveMCTSAI`, is refused at construction, named). The constructor takes gym-microrts 0.6.0's
 arguments; the action layout (`(num_envs, H*W*7)` or `(num_envs, H*W, 7)`, GridNet rows),
 `get_action_mask()` (`(num_envs, H*W, 78)`, and it sets `source_unit_mask`), the 27 observation
 planes and `info["raw_rewards"]` are gym's. Self-play envs come in pairs (env `2i` is player 0 of

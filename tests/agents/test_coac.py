@@ -29,7 +29,7 @@ import pytest
 from jaxrts.agents import coac, registry
 from jaxrts.env import game
 from jaxrts.env.batching import vmap_games
-from jaxrts.env.maps import load_map
+from jaxrts.env.maps import load_map, stack_params
 from jaxrts.env.state import ATTACK, MOVE, NONE, PRODUCE, ActionList
 
 try:
@@ -186,15 +186,16 @@ def _replay_one(params, arr, cnt, seat, key, length):
 
 @jax.jit
 def replay(params, arr, cnt, seats, keys, length):
-    """`_replay_one` over a batch of games (one compiled program per map and batch shape);
-    `length` (traced): the longest game's cycle count."""
-    return vmap_games(lambda a, c, s, k: _replay_one(params, a, c, s, k, length))(
-        arr, cnt, seats, keys)
+    """`_replay_one` over a batch of games, each on its own map (`params` stacked: maps of one
+    padded size); one compiled program per padded size and batch shape. `length` (traced): the
+    longest game's cycle count."""
+    return vmap_games(lambda p, a, c, s, k: _replay_one(p, a, c, s, k, length))(
+        params, arr, cnt, seats, keys)
 
 
 @functools.lru_cache(maxsize=None)
-def _params(map_path):
-    return load_map(map_path)
+def _params(map_path, pad_to=None):
+    return load_map(map_path, pad_to=pad_to)
 
 
 def capacity(params):
@@ -202,40 +203,49 @@ def capacity(params):
     return min(params.num_slots, 128)
 
 
-def check_map(map_path, pairings, crowded_apart=False):
-    """Play the `(opponent, seat)` pairings in Java while the replay compiles in a worker thread
-    (XLA compiles without the GIL), replay them in one batch and compare. Returns the summaries;
-    raises with the first mismatch of each failing pairing."""
+def check_map(map_path, pairings, crowded_apart=False, pad_to=None):
+    """`check_games` of `(opponent, seat)` pairings on one map."""
+    return check_games([(map_path, o, s) for o, s in pairings], crowded_apart, pad_to)
+
+
+def check_games(games_spec, crowded_apart=False, pad_to=None):
+    """Play the `(map, opponent, seat)` games in Java while the replay compiles in a worker
+    thread (XLA compiles without the GIL), replay them in one batch (the maps padded to
+    `pad_to`, or all of one size) and compare. Returns the summaries; raises with the first
+    mismatch of each failing pairing."""
     import concurrent.futures
 
-    params = _params(map_path)
-    cap = int(params.max_cycles)
-    lcap = capacity(params)
-    b = len(pairings)
-    shapes = (jax.ShapeDtypeStruct((b, cap, 2, lcap, 7), jnp.int32),
+    plist = [_params(mp, pad_to) for mp, _, _ in games_spec]
+    params = stack_params(plist)
+    caps = [int(p.max_cycles) for p in plist]
+    cap = max(caps)
+    lcap = capacity(plist[0])
+    b = len(games_spec)
+    shapes = (jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), params),
+              jax.ShapeDtypeStruct((b, cap, 2, lcap, 7), jnp.int32),
               jax.ShapeDtypeStruct((b, cap, 2), jnp.int32),
               jax.ShapeDtypeStruct((b,), jnp.int32),
               jax.ShapeDtypeStruct((b, 2), jnp.uint32), jax.ShapeDtypeStruct((), jnp.int32))
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        compiled = pool.submit(lambda: replay.lower(params, *shapes).compile())
-        games = [play_java(map_path, opp, seat, cap) for opp, seat in pairings]
+        compiled = pool.submit(lambda: replay.lower(*shapes).compile())
+        games = [play_java(mp, opp, seat, c) for (mp, opp, seat), c in zip(games_spec, caps)]
         fn = compiled.result()
     lists = [g[0] for g in games]
     arr, cnt = _pack(lists, lcap, cap)
-    seats = np.asarray([s for _, s in pairings], np.int32)
+    seats = np.asarray([s for _, _, s in games_spec], np.int32)
     keys = jax.random.split(jax.random.PRNGKey(0), b)
     length = max(len(g) for g in lists)
     bad, njx, nrand, first_t, first_rows = jax.device_get(
         fn(params, arr, cnt, seats, keys, np.int32(length)))
     failures, summaries = [], []
-    for i, (opp, seat) in enumerate(pairings):
+    for i, (map_path, opp, seat) in enumerate(games_spec):
         t_len = len(lists[i])
         units = games[i][1]
         mism = np.nonzero(bad[i, :t_len])[0]
         crowded = mism[units[mism] >= CROWDED] if crowded_apart else mism[:0]
         failing = np.setdiff1d(mism, crowded)
         decisions = int(cnt[i, :t_len, seat].sum())
-        summary = dict(opponent=opp, seat=seat, cycles=t_len, decisions=decisions,
+        summary = dict(map=map_path.split("/")[-1], opponent=opp, seat=seat, cycles=t_len, decisions=decisions,
                        random=int(nrand[i, :t_len].sum()), mismatches=int(len(mism)),
                        crowded=int(len(crowded)))
         summaries.append(summary)
@@ -250,7 +260,7 @@ def check_map(map_path, pairings, crowded_apart=False):
     total = sum(s["decisions"] for s in summaries)
     rand = sum(s["random"] for s in summaries)
     if rand > MAX_RANDOM * max(total, 1):
-        failures.append(f"{map_path}: {rand} of {total} decisions random (> {MAX_RANDOM:.0%})")
+        failures.append(f"{rand} of {total} decisions random (> {MAX_RANDOM:.0%})")
     assert not failures, "\n".join(failures) + "\nall: " + "\n".join(map(str, summaries))
     return summaries
 
@@ -265,7 +275,12 @@ def test_parity_basesWorkers8x8A():
 @pytest.mark.java
 @pytest.mark.usefixtures("java")
 def test_parity_basesWorkers16x16A_ci():
-    for s in check_map(MAP16, CI16):
+    """The three CI pairings on 16x16A, in one batch with two games on smaller maps padded to
+    16x16 (8x8A and the odd, non-square NoWhereToRun9x8): one program plays maps of one padded
+    size, and a padded game decides as the unpadded one."""
+    games = [(MAP16, o, s) for o, s in CI16] + [(MAP8, "HeavyRush", 1),
+                                                 (NOWHERE, "WorkerRush", 0)]
+    for s in check_games(games, pad_to=(16, 16)):
         print(s)
 
 
@@ -285,3 +300,25 @@ def test_parity_basesWorkers16x16A_rest():
 def test_parity_other_maps(map_path, crowded_apart):
     for s in check_map(map_path, ALL, crowded_apart=crowded_apart):
         print(s)
+
+
+def test_registered_under_gym_and_java_names():
+    for name in ("coacAI", "CoacAI", "ai.coac.CoacAI", "coacai"):
+        bot = registry.get_bot(name)
+        assert bot.policy is coac.policy and bot.init_bot_state is coac.init_bot_state, name
+        assert bot.java_class == "ai.coac.CoacAI" and not bot.deterministic
+
+
+@pytest.mark.slow
+def test_runner_plays_coac_games_deterministically():
+    """`runner.play_games` takes the registry entry (its own bot_state); the same key gives the
+    same games bit for bit, and the games end (CoacAI beats WorkerRush on 8x8A)."""
+    from jaxrts.agents import runner
+
+    params = _params(MAP8)
+    play = jax.jit(lambda key: runner.play_games(params, registry.get_bot("coacAI"),
+                                                 registry.get_bot("WorkerRush").spec, 4, key))
+    a = jax.device_get(play(jax.random.PRNGKey(3)))
+    b = jax.device_get(play(jax.random.PRNGKey(3)))
+    assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    assert np.asarray(a.over).all()

@@ -203,8 +203,8 @@ def test_registry_bots_by_gym_name():
     ch = gym_bridge.obs_lib.STANDARD_GYM_CHANNELS
     enemy_workers = obs[..., ch.index("type_worker")] * obs[..., ch.index("owner_enemy")]
     assert enemy_workers[3].sum() > enemy_workers[2].sum()
-    with pytest.raises(ValueError, match="ai2s: .*coacAI"):
-        MicroRTSGridModeVecEnv(num_bot_envs=1, ai2s=[gym_bridge.microrts_ai.coacAI],
+    with pytest.raises(ValueError, match="ai2s: .*naiveMCTSAI"):
+        MicroRTSGridModeVecEnv(num_bot_envs=1, ai2s=[gym_bridge.microrts_ai.naiveMCTSAI],
                                map_paths=[MAP8])
 
 
