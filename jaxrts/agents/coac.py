@@ -446,35 +446,14 @@ def coac_policy(key, params: GameParams, state: GameState, bs: CoacState, player
                               carry)
     del carry["stopped"]
 
-    # ---- every free worker: harvest or fight -----------------------------------------------
+    # ---- the rest of the call, in Java's order: every free worker harvests or fights, the
+    # barracks train, the bases train (two loops), the free combat units fight. One loop over
+    # the concatenated unit lists (segments 0-4), so the combat decision is compiled once.
     wlist_mask = jnp.where(attack_all, workers & free, carry["avail"])
     n_w = jnp.sum(wlist_mask).astype(jnp.int32)
     wlist = P.argsort_valid(rank, wlist_mask)
+    gs_free = P.gs_free(params, state)
 
-    def worker_body(i, c):
-        w = wlist[i]
-        active = i < n_w
-        harv = c["harv"]
-        is_h = ~attack_all & (harv[w] >= 0)
-        en, en_ok = pick_min(c["alive_en"], d1(x[w], y[w]))
-        threat = en_ok & (jnp.abs(x[en] - x[w]) + jnp.abs(y[en] - y[w]) <= 2)
-        fights = active & (~is_h | threat)
-        joins = fights & ~attack_all
-        harv = harv.at[jnp.where(active & is_h & threat, w, n)].set(-1, mode="drop")
-        c = dict(c, harv=harv, wc_n=c["wc_n"] + joins.astype(jnp.int32),
-                 wc_sx=c["wc_sx"] + jnp.where(joins, x[w], 0),
-                 wc_sy=c["wc_sy"] + jnp.where(joins, y[w], 0))
-        c = combat_action(c, w, fights)
-        hr = active & is_h & ~threat
-        r_, r_ok = pick_min(is_res, d1(x[w], y[w]))
-        b = jnp.clip(harv[w], 0, n - 1)
-        tab = put(c["tab"], w, hr, K_HARVEST, target=jnp.where(r_ok, r_, -1), base=b,
-                  tx=x[r_], ty=y[r_], bx=x[b], by=y[b])
-        return dict(c, tab=tab)
-
-    carry = jax.lax.fori_loop(0, batch_max(n_w), worker_body, carry)
-
-    # ---- CoacAI.train: barracks, then bases (two loops) ------------------------------------
     def train_dir(u):
         """`train`'s direction: first-max over UP, DOWN, LEFT, RIGHT of -d1(closest enemy to
         the producer, cell); off-board or not `gs.free` scores -inf. -1 if all are -inf."""
@@ -484,14 +463,14 @@ def coac_policy(key, params: GameParams, state: GameState, bs: CoacState, player
             cx, cy = x[u] + DIR_DX[d], y[u] + DIR_DY[d]
             ok = rules.on_board(params, cx, cy) & gs_free.at[rules.flat_cell(params, cx, cy)].get(
                 mode="fill", fill_value=False)
-            s = -(jnp.abs(x[e] - cx) + jnp.abs(y[e] - cy))
-            take = ok & ((best < 0) | (s > best_s))
-            best, best_s = jnp.where(take, d, best), jnp.where(take, s, best_s)
+            sc = -(jnp.abs(x[e] - cx) + jnp.abs(y[e] - cy))
+            take = ok & ((best < 0) | (sc > best_s))
+            best, best_s = jnp.where(take, d, best), jnp.where(take, sc, best_s)
         return best
 
-    gs_free = P.gs_free(params, state)
-
     def train(c, u, utype, do):
+        """CoacAI's `train(u, type)`: skip a busy producer or a short stock; the cost counts
+        (`resourceUsed`) even when no direction is free."""
         ucost = rules.by_type(utt.cost, utype)
         go = do & ~busy[u] & (stock - c["used"] >= ucost)
         d = train_dir(u)
@@ -502,31 +481,57 @@ def coac_policy(key, params: GameParams, state: GameState, bs: CoacState, player
     bar_type = jnp.where((heavies > jnp.where(map16a, 0, 3)) | was_separated, RANGED, HEAVY)
     n_bar = jnp.sum(my_barracks).astype(jnp.int32)
     bar_list = P.argsort_valid(rank, my_barracks)
-    carry = jax.lax.fori_loop(
-        0, batch_max(n_bar), lambda i, c: train(c, bar_list[i], bar_type, i < n_bar), carry)
-    carry = jax.lax.fori_loop(
-        0, batch_max(n_my_bases),
-        lambda i, c: train(c, base_list[i], WORKER,
-                           (i < n_my_bases) & ~separated[base_list[i]] & (width <= 8)), carry)
     n_workers = jnp.sum(workers).astype(jnp.int32)
     producing = jnp.sum(my_bases & busy).astype(jnp.int32)
-
-    def base_body(i, c):
-        stop = ((n_workers + i + producing >= 2 * n_my_bases) & (stock - c["used"] < 15))
-        stopped = c["stopped"] | stop
-        c = train(c, base_list[i], WORKER, (i < n_my_bases) & ~stopped)
-        return dict(c, stopped=stopped)
-
-    carry["stopped"] = jnp.zeros((), bool)
-    carry = jax.lax.fori_loop(0, batch_max(n_my_bases), base_body, carry)
-    del carry["stopped"]
-
-    # ---- computeCombatUnitsAction ----------------------------------------------------------
     cmask = my_combat & free
     n_c = jnp.sum(cmask).astype(jnp.int32)
     clist = P.argsort_valid(rank, cmask)
-    carry = jax.lax.fori_loop(0, batch_max(n_c),
-                              lambda i, c: combat_action(c, clist[i], i < n_c), carry)
+    s1 = n_w
+    s2 = s1 + n_bar
+    s3 = s2 + n_my_bases
+    s4 = s3 + n_my_bases
+    end = s4 + n_c
+
+    def decide_body(i, c):
+        seg = ((i >= s1).astype(jnp.int32) + (i >= s2) + (i >= s3) + (i >= s4))
+        active = i < end
+        # Segment 0: a free worker (`computeWorkersAction`'s last loop).
+        w = wlist[jnp.minimum(i, n - 1)]
+        is_w = active & (seg == 0)
+        harv = c["harv"]
+        is_h = ~attack_all & (harv[w] >= 0)
+        en, en_ok = pick_min(c["alive_en"], d1(x[w], y[w]))
+        threat = en_ok & (jnp.abs(x[en] - x[w]) + jnp.abs(y[en] - y[w]) <= 2)
+        fights = is_w & (~is_h | threat)
+        joins = fights & ~attack_all
+        harv = harv.at[jnp.where(is_w & is_h & threat, w, n)].set(-1, mode="drop")
+        c = dict(c, harv=harv, wc_n=c["wc_n"] + joins.astype(jnp.int32),
+                 wc_sx=c["wc_sx"] + jnp.where(joins, x[w], 0),
+                 wc_sy=c["wc_sy"] + jnp.where(joins, y[w], 0))
+        hr = is_w & is_h & ~threat
+        r_, r_ok = pick_min(is_res, d1(x[w], y[w]))
+        b = jnp.clip(harv[w], 0, n - 1)
+        c = dict(c, tab=put(c["tab"], w, hr, K_HARVEST, target=jnp.where(r_ok, r_, -1), base=b,
+                            tx=x[r_], ty=y[r_], bx=x[b], by=y[b]))
+        # Segment 4: a free combat unit; the fighting worker of segment 0 shares the call.
+        cu = jnp.where(seg == 0, w, clist[jnp.clip(i - s4, 0, n - 1)])
+        c = combat_action(c, cu, fights | (active & (seg == 4)))
+        # Segments 1-3: barracks, bases (small maps), bases (`computeBasesAction`'s 2nd loop).
+        k = i - jnp.where(seg == 1, s1, jnp.where(seg == 2, s2, s3))
+        tu = jnp.where(seg == 1, bar_list[jnp.clip(k, 0, n - 1)],
+                       base_list[jnp.clip(k, 0, n - 1)])
+        stop = ((seg == 3) & (n_workers + k + producing >= 2 * n_my_bases)
+                & (stock - c["used"] < 15))
+        stopped = c["stopped"] | (active & stop)
+        do_train = active & jnp.select(
+            [seg == 1, seg == 2, seg == 3],
+            [True, ~separated[tu] & (width <= 8), ~stopped], False)
+        c = train(c, tu, jnp.where(seg == 1, bar_type, WORKER), do_train)
+        return dict(c, stopped=stopped)
+
+    carry["stopped"] = jnp.zeros((), bool)
+    carry = jax.lax.fori_loop(0, batch_max(end), decide_body, carry)
+    del carry["stopped"]
 
     tab = carry["tab"]
     hb = jnp.clip(carry["harv"], 0, n - 1)
