@@ -370,8 +370,10 @@ def test_runner_plays_coac_games_deterministically():
     from jaxrts.agents import runner
 
     params = _params(MAP8)
+    cap = int(params.max_cycles)
     play = jax.jit(lambda key: runner.play_games(params, registry.get_bot("coacAI"),
-                                                 registry.get_bot("WorkerRush").spec, 4, key))
+                                                 registry.get_bot("WorkerRush").spec, 4, key,
+                                                 max_cycles=cap))
     a = jax.device_get(play(jax.random.PRNGKey(3)))
     b = jax.device_get(play(jax.random.PRNGKey(3)))
     assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
