@@ -8,14 +8,16 @@ is the JAX engine stepped with Java's two lists (the JAX mirror of Java's state;
 parity is tested in tests/env), and at every cycle the JAX CoacAI, with its own carried
 `bot_state`, chooses on that state. Its list must equal Java's entry for entry (unit, action,
 parameters, order). One compiled replay plays a batch of games (`vmap_games`; the maps padded to
-one size when they differ). Java's fallback move in `CoacAttack` is an unseeded `new Random()`; units the
-port flags as having taken that branch get Java's choice through `coac.with_override`; the test
-fails if more than 2% of the decisions of a map's games were random (6% in any one game: Java's
-own fallback fires that often on a crowded 8x8 board, see MAX_RANDOM).
+one size when they differ). Java's fallback move in `CoacAttack` is an unseeded `new Random()`;
+units the port flags as having taken that branch get Java's choice through `coac.with_override`;
+the test fails if more than 2% of the decisions of a map's games were random (6% in any one game:
+Java's own fallback fires that often on a crowded 8x8 board; the walled maps NoWhereToRun9x8 and
+DoubleGame24x24 have bounds of their own, see RANDOM_BOUNDS).
 
 CI: every opponent in both seats on basesWorkers8x8A, three pairings on basesWorkers16x16A and
-one on NoWhereToRun9x8, as one batch padded to 16x16. `slow`: 8x8A unpadded, the rest of 16x16A, NoWhereToRun9x8, TwoBasesBarracks16x16, DoubleGame24x24 and
-chambers32x32 (on the last two, mismatching cycles with >= 24 units are counted apart).
+one on NoWhereToRun9x8, as one batch padded to 16x16. `slow`: 8x8A unpadded, the rest of
+16x16A, NoWhereToRun9x8, TwoBasesBarracks16x16, DoubleGame24x24 and chambers32x32 (on the last
+two, mismatching cycles with >= 24 units are counted apart).
 """
 
 from __future__ import annotations
@@ -292,7 +294,8 @@ def replay_games(games_spec, pad_to=None):
         crowded = mism[units[mism] >= CROWDED] if map_path in CROWDED_MAPS else mism[:0]
         failing = np.setdiff1d(mism, crowded)
         decisions = int(cnt[i, :t_len, seat].sum())
-        summary = dict(map=map_path.split("/")[-1], opponent=opp, seat=seat, cycles=t_len, decisions=decisions,
+        summary = dict(map=map_path.split("/")[-1], opponent=opp, seat=seat, cycles=t_len,
+                       decisions=decisions,
                        random=int(nrand[i, :t_len].sum()), mismatches=int(len(mism)),
                        crowded=int(len(crowded)),
                        first_mismatch=int(mism[0]) if len(mism) else -1)
