@@ -180,7 +180,13 @@ def test_real_registry_provides_the_stand_in_mix():
     if ported is None:
         pytest.skip("jaxrts.agents.registry has not landed yet")
     C.validate(TrainConfig())
-    with pytest.raises(ConfigError, match="CoacAI"):
+    # The thesis mix fails naming whichever of CoacAI / Mayari the registry still lacks.
+    missing = [java for java, gym in (("CoacAI", "coacAI"), ("Mayari", "mayari"))
+               if gym not in ported]
+    if missing:
+        with pytest.raises(ConfigError, match="|".join(missing)):
+            C.validate(C.thesis_config())
+    else:
         C.validate(C.thesis_config())
 
 
