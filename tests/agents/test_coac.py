@@ -383,3 +383,40 @@ def test_runner_plays_coac_games_deterministically():
     b = jax.device_get(play(jax.random.PRNGKey(3)))
     assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
     assert np.asarray(a.over).all()
+
+
+@pytest.mark.slow
+def test_random_branch_draws_from_the_key():
+    """On NoWhereToRun9x8 the wall leaves CoacAI's chases pathless and its random fallback fires:
+    games with different keys differ (the draw comes from `jax.random`), games with one key are
+    identical, and `bot_state.random` marks the units it fired for."""
+    from jaxrts.agents import runner
+
+    params = _params(NOWHERE)
+
+    @jax.jit
+    def play(key):
+        return runner.play_games(params, registry.get_bot("CoacAI"),
+                                 registry.get_bot("WorkerRush").spec, 2, key, max_cycles=1500,
+                                 record=True).fingerprints
+
+    a, b, c = (np.asarray(play(jax.random.PRNGKey(k))) for k in (0, 0, 1))
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+    # The flag: replay game 0's opening cycle by cycle until a unit is flagged.
+    policy = jax.jit(coac.policy, static_argnums=(4,))
+    rush = jax.jit(registry.get_bot("WorkerRush").policy, static_argnums=(4,))
+    step = jax.jit(game.step)
+    state, bs = game.init(params), coac.init_bot_state(params)
+    from jaxrts.agents import abstraction
+
+    rs = abstraction.init_bot_state(params)
+    flagged = 0
+    for t in range(1500):
+        a0, bs = policy(jax.random.PRNGKey(t), params, state, bs, 0)
+        a1, rs = rush(None, params, state, rs, 1)
+        flagged += int(jnp.sum(bs.random))
+        state, info = step(params, state, a0, a1)
+        if bool(info.terminated):
+            break
+    assert flagged > 0
