@@ -90,13 +90,18 @@ def unit_count_loss(pred: jax.Array, target: jax.Array) -> jax.Array:
     return jnp.mean((pred - target.astype(pred.dtype)) ** 2)
 
 
-def info_nce_loss(anchor: jax.Array, positive: jax.Array, temperature: float = 0.1) -> jax.Array:
+def info_nce_loss(anchor: jax.Array, positive: jax.Array, temperature: float = 0.1,
+                  mask: jax.Array | None = None) -> jax.Array:
     """InfoNCE: row i of `anchor` (B, D) must pick row i of `positive` among all B rows
-    (cosine similarities / temperature, cross-entropy on the diagonal)."""
+    (cosine similarities / temperature, cross-entropy on the diagonal). `mask` (B,) bool keeps
+    only some rows as anchors (all B positives stay candidates): the mean over those rows."""
     a, p = l2_normalize(anchor), l2_normalize(positive)
     logits = a @ p.T / temperature
-    return jnp.mean(optax.softmax_cross_entropy_with_integer_labels(
-        logits, jnp.arange(a.shape[0])))
+    ce = optax.softmax_cross_entropy_with_integer_labels(logits, jnp.arange(a.shape[0]))
+    if mask is None:
+        return jnp.mean(ce)
+    m = mask.astype(ce.dtype)
+    return jnp.sum(ce * m) / jnp.maximum(jnp.sum(m), 1.0)
 
 
 def focal_loss(logits: jax.Array, target: jax.Array, mask: jax.Array, gamma: float = 2.0

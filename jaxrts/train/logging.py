@@ -23,6 +23,9 @@ LOSS_KEYS = ("loss", "pg_loss", "v_loss", "entropy", "approx_kl", "clip_fraction
 def summarize(metrics: dict, group_names: list[str]) -> dict[str, float]:
     """Scalars of one chunk (metrics stacked over its updates; per-group arrays (n, K))."""
     out = {f"losses/{k}": float(np.mean(np.asarray(metrics[k]))) for k in LOSS_KEYS if k in metrics}
+    # The auxiliary losses' terms (`aux.add_losses`: aux_ownership, aux_unit_count, ...).
+    out.update({f"losses/{k}": float(np.mean(np.asarray(v))) for k, v in metrics.items()
+                if k.startswith("aux_")})
     episodes = np.asarray(metrics["episodes"]).sum(0)
     wins = np.asarray(metrics["wins"]).sum(0)
     draws = np.asarray(metrics["draws"]).sum(0)

@@ -59,9 +59,9 @@ PARAMS_FIELD = "params"
 _PREFIX = "." + PARAMS_FIELD
 
 # Observation-shaping options a checkpoint agent cannot reproduce from a single game state:
-# refused by name rather than played with the wrong input.
+# refused by name rather than played with the wrong input. (A frame-stacked run's agent keeps
+# its last frames in its `bot_state`: see `Observer`.)
 _UNREPRODUCED = {
-    "frame_stack": "the agent observes one frame (no history of past frames is kept)",
     "multi_map": "the network was trained on a padded map pool, not one map",
 }
 
@@ -121,6 +121,70 @@ def _check_playable(config: TrainConfig, where: str) -> None:
 
 
 # ------------------------------------------------------------------------------------------------
+# The observation of a game state, with the run's frame history
+
+
+@dataclasses.dataclass(frozen=True)
+class Observer:
+    """The network's input built from game states as training built it (`rollout.wrap_env`
+    without augmentation): `env_config`'s observation of one state; with `frame_stack` k > 0 the
+    last k frames' planes on the channel axis, newest first (`wrappers.FrameStack`: at a game's
+    start the first frame fills the stack), then the reserved-cell plane once after the stack
+    when `reserved_after` (`wrappers.ReservedPositionObs`). The frames are the agent's memory
+    (`bot_state`): `first` gives it at a game's start, `observe` pushes the new state's frame."""
+
+    env_config: env_lib.EnvConfig
+    frame_stack: int = 0
+    reserved_after: bool = False
+
+    @classmethod
+    def of(cls, config: TrainConfig) -> "Observer":
+        return cls(rollout_lib.env_config(config), int(config.frame_stack),
+                   bool(config.frame_stack and config.reserved_obs))
+
+    def first(self, params, state, player):
+        """The memory at a game starting at `state` (`()` without frame stacking)."""
+        if not self.frame_stack:
+            return ()
+        planes = env_lib.observe_player(self.env_config, params, state, player).planes
+        return jnp.concatenate([planes] * self.frame_stack, axis=-1)
+
+    def observe(self, params, state, player, frames):
+        """`(Observation, frames)`: `player`'s input at `state` given the memory `frames`."""
+        obs = env_lib.observe_player(self.env_config, params, state, player)
+        if not self.frame_stack:
+            return obs, frames
+        c = obs.planes.shape[-1]
+        frames = jnp.concatenate([obs.planes, frames[..., :(self.frame_stack - 1) * c]], axis=-1)
+        planes = frames
+        if self.reserved_after:
+            from jaxrts.env import observation as obs_lib  # noqa: PLC0415
+
+            cell = obs_lib.reserved_cells(params, state).reshape(planes.shape[:-1] + (1,))
+            planes = jnp.concatenate([planes, cell.astype(planes.dtype)], axis=-1)
+        return obs.replace(planes=planes), frames
+
+
+_HISTORY_INITS: dict[Observer, Callable] = {}
+
+
+def _memory_init(observer: Observer) -> Callable:
+    """The tournament's `init_state(params, player)`: no memory, or the frame stack of the map's
+    initial state (every game starts there). One function object per observer, so agents of one
+    program share a compile."""
+    if not observer.frame_stack:
+        return _no_memory
+    if observer not in _HISTORY_INITS:
+        from jaxrts.env import game as game_lib  # noqa: PLC0415
+
+        def init_frames(params, player):
+            return observer.first(params, game_lib.init(params), player)
+
+        _HISTORY_INITS[observer] = init_frames
+    return _HISTORY_INITS[observer]
+
+
+# ------------------------------------------------------------------------------------------------
 # The loaded policy
 
 
@@ -143,17 +207,25 @@ class LoadedPolicy:
     update: int
     obs_shape: tuple[int, int, int]
 
+    @property
+    def observer(self) -> Observer:
+        return Observer.of(self.config)
+
     def observe(self, game_params, state, player) -> env_lib.Observation:
-        """`player`'s observation of `state`, as the learner saw it in training on that seat."""
-        return env_lib.observe_player(self.env_config, game_params, state, player)
+        """`player`'s observation of `state`, as the learner saw it in training on that seat
+        (frame-stacked: as at an episode's start, the frame repeated)."""
+        o = self.observer
+        return o.observe(game_params, state, player, o.first(game_params, state, player))[0]
 
     def program(self, deterministic: bool) -> Callable:
         """The shared `program(net_params, key, params, state, bot_state, player)`."""
-        return _program(self.policy, self.env_config, bool(deterministic))
+        return _program(self.policy, self.observer, bool(deterministic))
 
     def act(self, key, game_params, state, player, deterministic: bool = False) -> AgentRows:
-        """The agent's rows for one game state (the tournament policy without the memory)."""
-        rows, _ = self.program(deterministic)(self.params, key, game_params, state, (), player)
+        """The agent's rows for one game state (the tournament policy with the memory of a game
+        starting at `state`)."""
+        memory = self.observer.first(game_params, state, player)
+        rows, _ = self.program(deterministic)(self.params, key, game_params, state, memory, player)
         return rows
 
     def agent(self, deterministic: bool = False, name: str | None = None):
@@ -167,7 +239,8 @@ class LoadedPolicy:
             base = self.run_dir.name if self.run_dir is not None else self.checkpoint.name
             name = f"{base}@{self.update}"
         return JaxAgent(name=name, kind="rows", policy=functools.partial(program, self.params),
-                        init_state=_no_memory, program=program, data=(self.params,),
+                        init_state=_memory_init(self.observer), program=program,
+                        data=(self.params,),
                         deterministic=bool(deterministic))
 
 
@@ -181,15 +254,16 @@ def _no_memory(params, player):
 _PROGRAMS: dict[tuple, Callable] = {}
 
 
-def _program(policy: ppo.Policy, env_config: env_lib.EnvConfig, deterministic: bool) -> Callable:
+def _program(policy: ppo.Policy, observer: Observer, deterministic: bool) -> Callable:
     """One program per (network, observation, sampling): same architecture and options give the
-    same function object, so the tournament runner compiles it once for all such checkpoints."""
-    key = (policy, env_config, deterministic)
+    same function object, so the tournament runner compiles it once for all such checkpoints.
+    `bot_state` is the observer's memory (a frame-stacked agent's last frames, else `()`)."""
+    key = (policy, observer, deterministic)
     if key in _PROGRAMS:
         return _PROGRAMS[key]
 
     def program(net_params, key, params, state, bot_state, player):
-        obs = env_lib.observe_player(env_config, params, state, player)
+        obs, bot_state = observer.observe(params, state, player, bot_state)
         _check_fits(policy, net_params, obs.planes.shape, params)
         batched = jax.tree.map(lambda x: x[None], obs)
         # The keys the tournament and the Java mode hand out are typed (`wrap_key_data`);
@@ -245,8 +319,14 @@ def _template(config: TrainConfig):
     env_params = rollout_lib.load_params(config)
     from jaxrts.env import game as game_lib  # noqa: PLC0415
 
-    obs = jax.eval_shape(lambda: env_lib.observe_player(env_cfg, env_params.game,
-                                                        game_lib.init(env_params.game), 0))
+    observer = Observer.of(config)
+
+    def first_obs():
+        state = game_lib.init(env_params.game)
+        return observer.observe(env_params.game, state, 0,
+                                observer.first(env_params.game, state, 0))[0]
+
+    obs = jax.eval_shape(first_obs)
     batched = jax.tree.map(lambda s: jax.ShapeDtypeStruct((1,) + tuple(s.shape), s.dtype), obs)
     params = jax.eval_shape(policy.init, jax.random.PRNGKey(0), batched)
     return policy, env_cfg, params, tuple(int(d) for d in obs.planes.shape)

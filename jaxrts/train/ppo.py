@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from jaxrts.train import aux as aux_lib
 from jaxrts.train import gae as gae_lib
 from jaxrts.train import losses, optim, schedule
 from jaxrts.train import rollout as rollout_lib
@@ -39,14 +40,11 @@ from jaxrts.train.config import ConfigError, TrainConfig, validate
 
 # Table 9.2 flags the compiled trainer does not implement yet: each is refused by name.
 UNSUPPORTED_FLAGS = ("triple_value_heads", "popart", "hl_gauss", "adaptive_opponents", "pfsp",
-                     "aux_spatial", "aux_unit_count", "aux_contrastive", "aux_opponent_modeling",
-                     "augment_symmetry", "multi_map", "plr")
+                     "multi_map", "plr")
 
 
 def check_supported(config: TrainConfig) -> None:
     on = [f for f in UNSUPPORTED_FLAGS if getattr(config, f)]
-    if config.frame_stack:
-        on.append("frame_stack")
     if config.selfplay_pool_size:
         on.append("selfplay_pool_size")
     if config.advantage_weights is not None:
@@ -84,12 +82,24 @@ class Policy:
     def value(self, params, obs):
         return self.net.apply(params, obs.planes).values["shaped"]
 
+    def act_output(self, params, key, obs):
+        """`act`'s forward pass with everything it computes (`nets.PolicyOutput`: the
+        auxiliary heads' predictions too)."""
+        return self.net.apply(params, obs.planes, obs.action_mask, obs.source_mask, key=key,
+                              hierarchical=self.hierarchical, method=self.net.act)
+
+    def evaluate_output(self, params, obs, actions):
+        """`evaluate`'s forward pass as a whole `nets.PolicyOutput` (the aux losses read its
+        `aux` predictions: one forward pass for PPO and Eq. 9.10)."""
+        return self.net.apply(params, obs.planes, obs.action_mask, obs.source_mask, actions=actions,
+                              hierarchical=self.hierarchical, method=self.net.act)
+
 
 def make_policy(config: TrainConfig) -> Policy:
     from jaxrts import nets  # noqa: PLC0415
 
     options = dict(gelu=config.gelu, spp=config.spp_critic, autoregressive=config.autoregressive,
-                   ar_embed=config.ar_embed_dim)
+                   ar_embed=config.ar_embed_dim, aux=aux_lib.heads(config))
     if config.arch_channels is not None:
         options["channels"] = config.arch_channels
     return Policy(nets.make_network(config.architecture, **options), hierarchical=config.hierarchical_mask)
@@ -159,12 +169,14 @@ class Transition:
     ep_length: jnp.ndarray
     win: jnp.ndarray
     draw: jnp.ndarray
+    aux: Any = None  # {name: (B, ...)}: aux game targets and the contrastive embedding (aux.py)
 
 
 class Trainer(NamedTuple):
     """The pieces of a compiled run. `init(key) -> RunnerState`; `update_chunk(runner, n) ->
     (runner, metrics stacked over the n updates)`; `train(key) -> (runner, metrics)`;
-    `evaluate(params, key, bot, num_games, greedy)` (see `evaluation`)."""
+    `evaluate(params, key, bot, num_games, greedy)` (see `evaluation`); `rollout(runner, key,
+    env_params) -> (runner, Transition (T, B, ...))`, the update's rollout alone."""
 
     config: TrainConfig
     policy: Policy
@@ -174,6 +186,7 @@ class Trainer(NamedTuple):
     update: Callable
     update_chunk: Callable
     train: Callable
+    rollout: Callable | None = None
 
 
 def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, ported="registry") -> Trainer:
@@ -195,6 +208,7 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
     num_groups = len(batch.groups)
     B, T = batch.num_envs, config.num_steps
     mb_size, n_mb = config.minibatch_size, config.num_minibatches
+    aux_names, aux_coefs = aux_lib.heads(config), aux_lib.coefficients(config)
 
     def init(key) -> RunnerState:
         k_env, k_net, k_run = jax.random.split(key, 3)
@@ -214,7 +228,11 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
         def step(carry, k):
             env_states, obs, stats = carry
             k_act, k_env = jax.random.split(k)
-            action, logp, value = policy.act(params, k_act, obs)
+            if aux_names:
+                pol = policy.act_output(params, k_act, obs)
+                action, logp, value = pol.actions, pol.log_prob, pol.values["shaped"]
+            else:
+                action, logp, value = policy.act(params, k_act, obs)
             env_states, next_obs, out = batch.step(k_env, env_states, action, params_env)
             if config.bootstrap_truncated:
                 final_value = policy.value(params, out.final_obs)
@@ -227,6 +245,8 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
                             terminated=out.terminated, truncated=out.truncated, final_value=final_value,
                             ep_return=ret, ep_raw=raw, ep_length=out.length,
                             win=(out.winner == out.seat), draw=(out.winner < 0))
+            if aux_names:
+                tr = tr.replace(aux=rollout_aux(out, pol))
             stats = rollout_lib.EnvStats(ret=jnp.where(done, 0.0, ret), raw=jnp.where(done[:, None], 0.0, raw))
             return (env_states, next_obs, stats), tr
 
@@ -234,8 +254,20 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
             step, (runner.env_states, runner.obs, runner.stats), jax.random.split(key, T))
         return runner.replace(env_states=env_states, obs=obs, stats=stats), traj
 
+    def rollout_aux(out, pol) -> dict:
+        """What a rollout step records for the aux losses: the env's game targets and, for the
+        contrastive head, the embedding of the observation the step acted on."""
+        rec = dict(out.aux)
+        if "contrastive" in aux_names:
+            rec["embedding"] = pol.aux["contrastive"]
+        return rec
+
     def loss_fn(params, mb, ent_coef):
-        logp, entropy, value = policy.evaluate(params, mb["obs"], mb["action"])
+        if aux_names:
+            pol = policy.evaluate_output(params, mb["obs"], mb["action"])
+            logp, entropy, value = pol.log_prob, pol.entropy, pol.values["shaped"]
+        else:
+            logp, entropy, value = policy.evaluate(params, mb["obs"], mb["action"])
         adv = mb["adv"]
         if config.norm_adv:
             adv = losses.normalize_advantages(adv, mb["keep"] if config.pae_keep > 0 else None)
@@ -245,6 +277,8 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
             logp, mb["logp"], adv, entropy, value, mb["value"], mb["ret"], clip_coef=config.clip_coef,
             ent_coef=ent_coef, vf_coef=config.vf_coef, clip_vloss=config.clip_vloss,
             weights=mb["weight"] if config.prioritized_sampling else None)
+        if aux_names:
+            total, terms = aux_lib.add_losses(total, terms, aux_coefs, pol.aux, mb["aux"])
         return total, terms
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
@@ -267,6 +301,10 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
         weight = losses.mcw_weights(wins.win_rate(), groups_tb)
         data = {"obs": traj.obs, "action": traj.action, "logp": traj.logp, "value": traj.value,
                 "adv": adv, "ret": ret, "keep": keep, "weight": weight}
+        if aux_names:
+            last_emb = (aux_lib.embedding(policy, runner.params, runner.obs)
+                        if "contrastive" in aux_names else None)
+            data["aux"] = aux_lib.update_data(aux_names, traj.aux, last_emb, done)
         data = jax.tree.map(lambda x: x.reshape((T * B,) + x.shape[2:]), data)
         ent_coef = ent_schedule(u)
 
@@ -305,7 +343,7 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
         return update_chunk(runner, config.num_updates)
 
     return Trainer(config=config, policy=policy, batch=batch, env_params=env_params, init=init,
-                   update=update, update_chunk=update_chunk, train=train)
+                   update=update, update_chunk=update_chunk, train=train, rollout=rollout)
 
 
 def rewards_dim() -> int:

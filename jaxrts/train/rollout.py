@@ -25,7 +25,9 @@ from flax import struct
 from jaxrts.env import env as env_lib
 from jaxrts.env import maps as maps_lib
 from jaxrts.env import rewards as rewards_lib
+from jaxrts.env import wrappers
 from jaxrts.env.batching import vmap_games
+from jaxrts.train import aux as aux_lib
 from jaxrts.train.config import ConfigError, OpponentGroup, TrainConfig, opponent_groups
 
 # A bot: (policy, init) with policy(key, game_params, game_state, bot_state, player) ->
@@ -70,13 +72,32 @@ def env_config(config: TrainConfig) -> env_lib.EnvConfig:
 
     The masks are always the packed form (3 uint32 words per cell; the network unpacks them):
     the same masks, so the same training, with the rollout buffer's masks 26x smaller (at 4,096
-    envs x 64 steps on 16x16, 5.2 GB of bools against 0.8 GB)."""
+    envs x 64 steps on 16x16, 5.2 GB of bools against 0.8 GB).
+
+    With `--frame-stack` the reserved-cell plane is not part of each frame: `wrap_env` appends
+    it once, after the stack (the thesis's wrapper order)."""
     return env_lib.EnvConfig(
         encoding="extended" if config.extended_obs else "standard",
-        reserved_channel=config.reserved_obs,
+        reserved_channel=config.reserved_obs and not config.frame_stack,
         filtered_masks=config.filtered_masks,
         packed_masks=True,
     )
+
+
+def wrap_env(env, config: TrainConfig, train: bool = True):
+    """The observation wrappers of `config` around a bare env, in the thesis's order (§7.6,
+    `wrapper_factory.apply_env_wrappers`): `FrameStack(k)` (`--frame-stack k`), then the
+    reserved-cell plane once after the stack (`--reserved-obs` with frame stacking; without it the
+    env config's own plane is the same one), then `SymmetryAugmentation` (`--augment-symmetry`,
+    one flip mode per env per episode; `train=False` leaves it out: evaluation plays unflipped,
+    as the thesis does)."""
+    if config.frame_stack:
+        env = wrappers.FrameStack(env, config.frame_stack)
+        if config.reserved_obs:
+            env = wrappers.ReservedPositionObs(env)
+    if train and config.augment_symmetry:
+        env = wrappers.SymmetryAugmentation(env)
+    return env
 
 
 def reward_weights(config: TrainConfig) -> tuple[float, ...]:
@@ -115,6 +136,7 @@ class StepOut:
     seat: jnp.ndarray  # (B,) int32, the learner's seat in the step
     raw: jnp.ndarray  # (B, 9)
     length: jnp.ndarray  # (B,) int32, the episode's length so far (incl. this step)
+    aux: Any = None  # {name: (B, ...)} the auxiliary heads' game targets (`aux.game_targets`)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -171,10 +193,25 @@ class EnvBatch:
                 out = StepOut(reward=r, terminated=term, truncated=trunc, final_obs=info["final_observation"],
                               winner=info["winner"].astype(jnp.int32), seat=info["learner_seat"].astype(jnp.int32),
                               raw=info["raw_rewards"], length=info["episode_length"])
+            out = out.replace(aux=self._aux_targets(g, s, info, params))
             new_states.append(s2)
             obs.append(o)
             outs.append(out)
         return tuple(new_states), _concat(obs), _concat(outs)
+
+
+    def _aux_targets(self, g: OpponentGroup, prev, info, params: env_lib.EnvParams) -> dict:
+        """The auxiliary game targets of a group's learner envs (`aux.batch_targets`): from the
+        pre-step states `prev` (what the observations were made on), the step's issue trace,
+        the learner's seats and, under augmentation, the episodes' flip modes."""
+        names = aux_lib.heads(self.config)
+        issued = info["step_info"].issued_type
+        modes = info.get("symmetry_mode")
+        if g.kind == "selfplay":
+            return aux_lib.batch_targets(names, params.game, prev.game, issued, None, modes,
+                                         two_seats=True)
+        return aux_lib.batch_targets(names, params.game, prev.game, issued,
+                                     info["learner_seat"], modes)
 
 
 def _flatten_seats(tree):
@@ -197,12 +234,13 @@ def make_env_batch(config: TrainConfig, bots: dict[str, Bot] | None = None) -> E
     envs = []
     for g in groups:
         if g.kind == "selfplay":
-            envs.append(env_lib.SelfPlayEnv(cfg))
+            envs.append(wrap_env(env_lib.SelfPlayEnv(cfg), config))
             continue
         if g.name not in bots:
             raise ConfigError(f"opponents: bot {g.name!r} has no JAX policy (available: "
                               f"{', '.join(sorted(bots)) or 'none'})")
         policy, init = bots[g.name]
         seat = {0: "p0", 1: "p1", "alternate": "alternate"}[g.seat]
-        envs.append(env_lib.SingleAgentEnv(cfg, opponent=policy, seat=seat, opponent_init=init))
+        envs.append(wrap_env(env_lib.SingleAgentEnv(cfg, opponent=policy, seat=seat,
+                                                     opponent_init=init), config))
     return EnvBatch(config=config, groups=groups, envs=tuple(envs), env_cfg=cfg)

@@ -56,7 +56,9 @@ def make_evaluator(trainer: ppo.Trainer, bots: dict, names: tuple[str, ...], num
         policy, init = bots[name]
         for seat in (0, 1):
             groups.append(OpponentGroup("bot", name, num_games // 2, seat))
-            envs.append(env_lib.SingleAgentEnv(cfg, opponent=policy, seat=f"p{seat}", opponent_init=init))
+            # The run's observation wrappers (frame stack), without augmentation (§7.6).
+            envs.append(rollout_lib.wrap_env(env_lib.SingleAgentEnv(
+                cfg, opponent=policy, seat=f"p{seat}", opponent_init=init), trainer.config, train=False))
     batch = rollout_lib.EnvBatch(config=trainer.config, groups=tuple(groups), envs=tuple(envs), env_cfg=cfg)
     env_params = trainer.env_params
     policy = trainer.policy
@@ -112,7 +114,8 @@ def render_replay(trainer: ppo.Trainer, params, bots: dict, bot: str, path, seat
     from jaxrts.env import render  # noqa: PLC0415
 
     policy_fn, init = bots[bot]
-    env = env_lib.SingleAgentEnv(trainer.batch.env_cfg, opponent=policy_fn, seat=f"p{seat}", opponent_init=init)
+    env = rollout_lib.wrap_env(env_lib.SingleAgentEnv(trainer.batch.env_cfg, opponent=policy_fn, seat=f"p{seat}",
+                                                      opponent_init=init), trainer.config, train=False)
     env_params = trainer.env_params
     steps = int(env_params.game.max_cycles) + 1
     key = jax.random.PRNGKey(0) if key is None else key
