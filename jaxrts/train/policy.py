@@ -26,7 +26,8 @@ observes the game from `player`'s side with the run's env config (`env.observe_p
 `SingleAgentEnv` gives the learner on either seat), runs the network on that one observation
 and samples its masked categorical head (`ActorCritic.act`, the function the rollout samples
 with) or, when deterministic, takes its argmax, which ignores the key. The policy is
-`program(net_params, key, params, state, bot_state, player)` with `data = (net_params,)`, and
+`program(net_params, key, params, state, bot_state, player)` with `data = (net_params,)` (a
+frame-stacked run's agent carries its last frames as `bot_state`, `Observer`), and
 `program` is one shared function per network architecture and observation (cached by their
 static description), so the tournament compiles two checkpoints of one architecture once and
 tells them apart by their parameters. The module registers `checkpoint_loader` with

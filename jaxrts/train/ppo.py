@@ -18,8 +18,12 @@ run cut into chunks is bit-identical to one that is not.
 Supported Table 9.2 mechanisms: `--hierarchical-mask`, `--autoregressive`, `--gelu`,
 `--spp-critic` (network options), `--pae-keep`, `--prioritized-sampling` (MCW), `--reward-schedule`,
 `--phase-steps` with `--phase-lr` / `--phase-ent-coef`, `--reward-unit-build-time`,
-`--extended-obs`, `--filtered-masks`, `--reserved-obs` (env options), and `--bootstrap-truncated`.
-The others are refused by `check_supported` with the flag's name (never silently ignored).
+`--extended-obs`, `--filtered-masks`, `--reserved-obs` (env options), `--bootstrap-truncated`,
+the auxiliary losses `--aux-spatial`, `--aux-unit-count`, `--aux-contrastive`,
+`--aux-opponent-modeling` (Eq. 9.10, `aux.py`: targets from the game state in the rollout, one
+forward pass for PPO and the heads), `--augment-symmetry` and `--frame-stack k` (env wrappers,
+`rollout.wrap_env`). The others are refused by `check_supported` with the flag's name (never
+silently ignored).
 """
 
 from __future__ import annotations

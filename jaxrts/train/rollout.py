@@ -10,6 +10,8 @@ group. Every group is batched with `vmap_games` (the engine's fast loops).
 Per learner env the rollout records, besides the PPO data, the running episode return, its raw
 reward components, and the outcome when an episode ends (win / draw / loss from the learner's
 seat), so per-group win rates and per-component returns come out of the compiled rollout.
+Every env carries the run's observation wrappers (`wrap_env`: frame stack, symmetry
+augmentation), and a step also returns the auxiliary heads' game targets (`aux.py`).
 """
 
 from __future__ import annotations
