@@ -7,7 +7,8 @@ tournament, where a frame-stacked agent keeps its last frames in its `bot_state`
 - A run with frame stack 2 (and the opponent-modelling head, so the checkpoint holds an aux
   head) trains an update and evaluates through the frame-stacked evaluator; its checkpoint
   loads (58 input channels, the parameters bit for bit), the agent's memory at a game's start
-  is the first frame twice, and it plays the JAX tournament against WorkerRush on both seats.
+  is the first frame twice, and it plays the JAX tournament against PassiveAI (a bot that
+  compiles fast) on both seats.
 """
 
 from __future__ import annotations
@@ -101,12 +102,12 @@ def test_frame_stacked_run_trains_loads_and_plays_the_tournament(tmp_path):
 
     raw = {"maps": [MAP8], "games_per_matchup": 2, "max_cycles": {"basesWorkers8x8A": 40},
            "agents": [{"name": "fs", "type": "checkpoint", "path": str(result.run_dir)},
-                      "WorkerRush"],
+                      "PassiveAI"],
            "chunk_steps": 40, "output_dir": str(tmp_path / "tour"), "sampling": "stochastic",
            "xla_fast_compile": True}
-    recs = run_tournament(config_from_dict(raw, known_jax=["WorkerRush"], known_java=["WorkerRush"]),
+    recs = run_tournament(config_from_dict(raw, known_jax=["PassiveAI"], known_java=["PassiveAI"]),
                           progress=False, report=False)
     assert len(recs) == 2
-    assert sorted((r.agent_p0, r.agent_p1) for r in recs) == [("WorkerRush", "fs"), ("fs", "WorkerRush")]
+    assert sorted((r.agent_p0, r.agent_p1) for r in recs) == [("PassiveAI", "fs"), ("fs", "PassiveAI")]
     for r in recs:
         assert r.backend == "jax" and 1 <= r.cycles <= 40 and r.winner in (-1, 0, 1)
