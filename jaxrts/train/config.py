@@ -209,6 +209,15 @@ class TrainConfig:
     """Multi-phase schedule boundaries s1 e1 s2 e2 ... in environment steps (Figure 9.3)."""
     phase_lr: tuple[float, ...] | None = None
     phase_ent_coef: tuple[float, ...] | None = None
+    phase_shaped_weight: tuple[float, ...] | None = None
+    """Shaped-reward weight per phase endpoint (Table 10.6): the reward weights are
+    `w * dense + (1 - w) * [10, 0, ..., 0]`; replaces `reward_schedule`."""
+    phase_advantage_weights: tuple[float, ...] | None = None
+    """Blend weights (shaped, sparse, cost) per phase endpoint, three per endpoint, flattened;
+    replaces `advantage_weights` (needs triple_value_heads)."""
+    phase_vf_coef: tuple[float, ...] | None = None
+    """Value-loss coefficients (shaped, sparse, cost) per phase endpoint, three per endpoint,
+    flattened; replaces `vf_coef` / `vf_coef_sparse` / `vf_coef_cost` (needs triple_value_heads)."""
     reward_unit_build_time: bool = False
     triple_value_heads: bool = False
     advantage_weights: tuple[float, ...] | None = None
@@ -283,6 +292,14 @@ class TrainConfig:
     """Parent directory of run directories."""
     resume: bool = False
     """Continue the run in run_dir/exp_name from its latest checkpoint."""
+    init_from: str | None = None
+    """Fine-tune: start from the network of this run directory (its newest checkpoint) or
+    checkpoint directory (`RUN_DIR/checkpoints/update_N`); the optimiser, envs and schedules
+    start afresh (update 0)."""
+    init_from_popart: bool = True
+    """With `init_from` and PopArt in both runs: keep the source's PopArt statistics (else they
+    are folded into the value layers and restart at mu 0, sigma 1; either way the denormalised
+    values are the source's)."""
     replay_gif: str | None = None
     """After training, render one evaluation game (learner on P0 vs the first eval bot) to this GIF."""
     xla_fast_compile: bool = False
@@ -518,28 +535,18 @@ def validate(config: TrainConfig, ported: frozenset[str] | None | Literal["regis
          f"selfplay_pool_size={c.selfplay_pool_size} must both be > 0")
     need(c.selfplay_pool_size == 0 or c.num_selfplay_envs > 0,
          f"selfplay_pool_size={c.selfplay_pool_size} needs num_selfplay_envs > 0")
+    need(not c.triple_value_heads or c.norm_adv,
+         "triple_value_heads z-scores each head's advantage per minibatch (Eq. 9.3): norm_adv=False "
+         "cannot apply to it")
     if c.advantage_weights is not None:
         need(c.triple_value_heads, "advantage_weights requires triple_value_heads")
         need(len(c.advantage_weights) == 3,
              f"advantage_weights needs 3 weights (shaped, sparse, cost), got {len(c.advantage_weights)}")
         need(abs(sum(c.advantage_weights) - 1.0) <= 1e-4,
              f"advantage_weights must sum to 1 (Eq. 9.3), got {sum(c.advantage_weights):.6f}")
-    if c.phase_steps is not None:
-        ps = c.phase_steps
-        need(len(ps) >= 2 and len(ps) % 2 == 0,
-             f"phase_steps needs pairs 's1 e1 s2 e2 ...', got {len(ps)} value(s)")
-        need(all(a < b for a, b in zip(ps, ps[1:])), f"phase_steps must be strictly increasing, got {ps}")
-        need(ps[0] >= 0, f"phase_steps must be >= 0, got {ps}")
-        n_phases = len(ps) // 2 + 1
-        for name in ("phase_lr", "phase_ent_coef"):
-            v = getattr(c, name)
-            need(v is None or len(v) == n_phases,
-                 f"{name} needs {n_phases} values (one per phase of phase_steps={ps}), got {None if v is None else len(v)}")
-            need(v is None or all(x >= 0 for x in v), f"{name} must be >= 0, got {v}")
-        need(c.phase_lr is not None or c.phase_ent_coef is not None,
-             "phase_steps is set but neither phase_lr nor phase_ent_coef")
-    else:
-        need(c.phase_lr is None and c.phase_ent_coef is None, "phase_lr / phase_ent_coef need phase_steps")
+    _validate_phases(c, need)
+    if c.init_from is not None:
+        need(c.init_from.strip() != "", "init_from must name a run or checkpoint directory, got ''")
 
     # Names: architecture, map, bots.
     need(c.architecture in ARCHITECTURES,
@@ -558,6 +565,59 @@ def validate(config: TrainConfig, ported: frozenset[str] | None | Literal["regis
     if c.eval_bots is not None:
         _check_bots("eval_bots", list(c.eval_bots), ported)
     return config
+
+
+# The per-phase schedules, with how many values each phase endpoint takes and the fields whose
+# value (or linear annealing) the phase values replace: setting both is refused, naming both.
+PHASE_FIELDS: dict[str, tuple[int, tuple[str, ...]]] = {
+    "phase_lr": (1, ("learning_rate", "learning_rate_end")),
+    "phase_ent_coef": (1, ("ent_coef", "ent_coef_end")),
+    "phase_shaped_weight": (1, ("reward_schedule", "reward_schedule_start", "reward_schedule_end")),
+    "phase_advantage_weights": (3, ("advantage_weights",)),
+    "phase_vf_coef": (3, ("vf_coef", "vf_coef_sparse", "vf_coef_cost")),
+}
+
+
+def _validate_phases(c: TrainConfig, need) -> None:
+    """Figure 9.3's multi-phase schedule: `phase_steps` s1 e1 s2 e2 ... and, per scheduled
+    quantity, one value (or three) per phase endpoint. A phase value replaces the field that
+    otherwise sets the quantity (a constant, or the linear annealing of Table 9.1 / the
+    dense-to-sparse schedule), so a config that also moves that field from its default is
+    refused naming both fields: only one of them could take effect."""
+    given = [name for name in PHASE_FIELDS if getattr(c, name) is not None]
+    if c.phase_steps is None:
+        need(not given, f"{' / '.join(given)} need phase_steps (the phase boundaries)")
+        return
+    ps = c.phase_steps
+    need(len(ps) >= 2 and len(ps) % 2 == 0,
+         f"phase_steps needs pairs 's1 e1 s2 e2 ...', got {len(ps)} value(s)")
+    need(all(a < b for a, b in zip(ps, ps[1:])), f"phase_steps must be strictly increasing, got {ps}")
+    need(ps[0] >= 0, f"phase_steps must be >= 0, got {ps}")
+    need(bool(given), f"phase_steps is set but none of {', '.join(PHASE_FIELDS)}")
+    n_phases = len(ps) // 2 + 1
+    defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+    for name in given:
+        per, replaced = PHASE_FIELDS[name]
+        v = getattr(c, name)
+        need(len(v) == per * n_phases,
+             f"{name} needs {per * n_phases} values ({per} per endpoint of the {n_phases} phases of "
+             f"phase_steps={ps}), got {len(v)}")
+        need(all(math.isfinite(x) and x >= 0 for x in v), f"{name} must be finite and >= 0, got {v}")
+        for field in replaced:
+            need(getattr(c, field) == defaults[field],
+                 f"{name} and {field}={getattr(c, field)!r} both set the same quantity (the phase values "
+                 f"replace {field}); drop one of them")
+    if c.phase_shaped_weight is not None:
+        need(all(x <= 1.0 for x in c.phase_shaped_weight),
+             f"phase_shaped_weight must be in [0, 1] (1 = the dense weights), got {c.phase_shaped_weight}")
+    for name in ("phase_advantage_weights", "phase_vf_coef"):
+        need(getattr(c, name) is None or c.triple_value_heads,
+             f"{name} requires triple_value_heads (three values per endpoint: shaped, sparse, cost)")
+    if c.phase_advantage_weights is not None:
+        w = c.phase_advantage_weights
+        sums = [sum(w[i:i + 3]) for i in range(0, len(w), 3)]
+        need(all(abs(x - 1.0) <= 1e-4 for x in sums),
+             f"phase_advantage_weights: each endpoint's three weights must sum to 1 (Eq. 9.3), got sums {sums}")
 
 
 def eval_bots(config: TrainConfig) -> tuple[str, ...]:

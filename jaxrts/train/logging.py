@@ -17,7 +17,10 @@ import numpy as np
 from jaxrts.env.rewards import COMPONENT_NAMES
 
 LOSS_KEYS = ("loss", "pg_loss", "v_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm",
-             "explained_variance", "ent_coef", "learning_rate")
+             "explained_variance", "ent_coef", "learning_rate",
+             # decomposed value heads and PopArt (jaxrts.train.values)
+             "v_loss_sparse", "v_loss_cost", "explained_variance_sparse", "explained_variance_cost",
+             "popart_rescale_error")
 
 
 def summarize(metrics: dict, group_names: list[str]) -> dict[str, float]:

@@ -35,10 +35,11 @@ from flax import struct
 from jaxrts.train import gae as gae_lib
 from jaxrts.train import losses, optim, schedule
 from jaxrts.train import rollout as rollout_lib
+from jaxrts.train import values as values_lib
 from jaxrts.train.config import ConfigError, TrainConfig, validate
 
 # Table 9.2 flags the compiled trainer does not implement yet: each is refused by name.
-UNSUPPORTED_FLAGS = ("triple_value_heads", "popart", "hl_gauss", "adaptive_opponents", "pfsp",
+UNSUPPORTED_FLAGS = ("adaptive_opponents", "pfsp",
                      "aux_spatial", "aux_unit_count", "aux_contrastive", "aux_opponent_modeling",
                      "augment_symmetry", "multi_map", "plr")
 
@@ -49,8 +50,6 @@ def check_supported(config: TrainConfig) -> None:
         on.append("frame_stack")
     if config.selfplay_pool_size:
         on.append("selfplay_pool_size")
-    if config.advantage_weights is not None:
-        on.append("advantage_weights")
     if on:
         raise ConfigError(f"make_train does not implement {', '.join(on)} yet; turn "
                           f"{'it' if len(on) == 1 else 'them'} off")
@@ -63,26 +62,35 @@ def check_supported(config: TrainConfig) -> None:
 @dataclasses.dataclass(frozen=True)
 class Policy:
     """`net` is a flax module with `act(obs, action_mask, source_mask, key=, actions=, greedy=,
-    hierarchical=) -> PolicyOutput` (jaxrts.nets.ActorCritic); the value is its "shaped" head."""
+    hierarchical=) -> PolicyOutput` (jaxrts.nets.ActorCritic). Values are `(B, H)`, the
+    network's value heads `heads` in order (shaped first; normalised under PopArt)."""
 
     net: Any
     hierarchical: bool = False
+    heads: tuple[str, ...] = ("shaped",)
 
     def init(self, key, obs):
         return self.net.init(key, obs.planes[:1])
 
+    def _values(self, values: dict):
+        return jnp.stack([values[h] for h in self.heads], axis=-1)
+
     def act(self, params, key, obs, greedy: bool = False):
         out = self.net.apply(params, obs.planes, obs.action_mask, obs.source_mask, key=key,
                              greedy=greedy, hierarchical=self.hierarchical, method=self.net.act)
-        return out.actions, out.log_prob, out.values["shaped"]
+        return out.actions, out.log_prob, self._values(out.values)
+
+    def forward(self, params, obs, actions):
+        """The network's whole `PolicyOutput` on given actions (values, value logits, aux)."""
+        return self.net.apply(params, obs.planes, obs.action_mask, obs.source_mask, actions=actions,
+                              hierarchical=self.hierarchical, method=self.net.act)
 
     def evaluate(self, params, obs, actions):
-        out = self.net.apply(params, obs.planes, obs.action_mask, obs.source_mask, actions=actions,
-                             hierarchical=self.hierarchical, method=self.net.act)
-        return out.log_prob, out.entropy, out.values["shaped"]
+        out = self.forward(params, obs, actions)
+        return out.log_prob, out.entropy, self._values(out.values)
 
     def value(self, params, obs):
-        return self.net.apply(params, obs.planes).values["shaped"]
+        return self._values(self.net.apply(params, obs.planes).values)
 
 
 def make_policy(config: TrainConfig) -> Policy:
@@ -92,7 +100,10 @@ def make_policy(config: TrainConfig) -> Policy:
                    ar_embed=config.ar_embed_dim)
     if config.arch_channels is not None:
         options["channels"] = config.arch_channels
-    return Policy(nets.make_network(config.architecture, **options), hierarchical=config.hierarchical_mask)
+    heads = values_lib.head_spec(config).names
+    options.update(value_heads=heads, popart=config.popart, hl_gauss=config.hl_gauss)
+    return Policy(nets.make_network(config.architecture, **options), hierarchical=config.hierarchical_mask,
+                  heads=heads)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -141,6 +152,7 @@ class RunnerState:
     wins: WinWindows
     key: jnp.ndarray
     update: jnp.ndarray  # () int32, updates done
+    value_stats: values_lib.ValueStats  # PopArt mu / sigma per value head
 
 
 @struct.dataclass
@@ -148,8 +160,9 @@ class Transition:
     obs: Any
     action: jnp.ndarray
     logp: jnp.ndarray
-    value: jnp.ndarray
+    value: jnp.ndarray  # (B, H) denormalised values of the H heads
     reward: jnp.ndarray
+    head_reward: jnp.ndarray  # (B, H) each head's reward (values.head_rewards)
     terminated: jnp.ndarray
     truncated: jnp.ndarray
     final_value: jnp.ndarray
@@ -191,6 +204,10 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
     tx = optim.make_optimizer(config)
     ent_schedule = schedule.entropy_coef(config)
     reward_schedule = schedule.reward_weights(config, rollout_lib.reward_weights(config))
+    spec = values_lib.head_spec(config)
+    blend_schedule = schedule.advantage_weights(config)
+    vf_schedule = schedule.value_coefs(config) if config.phase_vf_coef is not None else None
+    init_net = _init_from(config, policy, spec, batch) if config.init_from is not None else None
     group_of_env = jnp.asarray(batch.group_index())
     num_groups = len(batch.groups)
     B, T = batch.num_envs, config.num_steps
@@ -200,30 +217,36 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
         k_env, k_net, k_run = jax.random.split(key, 3)
         env_states, obs = batch.reset(k_env, env_params)
         params = policy.init(k_net, obs)
+        value_stats = values_lib.ValueStats.create(spec.num)
+        if init_net is not None:  # --init-from: the source's network (and PopArt statistics)
+            params, value_stats = jax.tree.map(jnp.asarray, init_net)
         return RunnerState(
             params=params, opt_state=tx.init(params), env_states=env_states, obs=obs,
             stats=rollout_lib.EnvStats(ret=jnp.zeros((B,), jnp.float32),
                                        raw=jnp.zeros((B, rewards_dim()), jnp.float32)),
             wins=WinWindows(outcomes=jnp.zeros((num_groups, config.priority_window), jnp.float32),
                             count=jnp.zeros((num_groups,), jnp.int32), ptr=jnp.zeros((num_groups,), jnp.int32)),
-            key=k_run, update=jnp.zeros((), jnp.int32))
+            key=k_run, update=jnp.zeros((), jnp.int32), value_stats=value_stats)
 
     def rollout(runner: RunnerState, key, params_env):
         params = runner.params
+        denorm = lambda v: values_lib.denormalize(spec, runner.value_stats, v)  # noqa: E731
 
         def step(carry, k):
             env_states, obs, stats = carry
             k_act, k_env = jax.random.split(k)
             action, logp, value = policy.act(params, k_act, obs)
+            value = denorm(value)
             env_states, next_obs, out = batch.step(k_env, env_states, action, params_env)
             if config.bootstrap_truncated:
-                final_value = policy.value(params, out.final_obs)
+                final_value = denorm(policy.value(params, out.final_obs))
             else:
                 final_value = jnp.zeros_like(value)
             done = out.terminated | out.truncated
             ret = stats.ret + out.reward
             raw = stats.raw + out.raw
             tr = Transition(obs=obs, action=action, logp=logp, value=value, reward=out.reward,
+                            head_reward=values_lib.head_rewards(spec, out.reward, out.raw, out.cost),
                             terminated=out.terminated, truncated=out.truncated, final_value=final_value,
                             ep_return=ret, ep_raw=raw, ep_length=out.length,
                             win=(out.winner == out.seat), draw=(out.winner < 0))
@@ -234,18 +257,41 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
             step, (runner.env_states, runner.obs, runner.stats), jax.random.split(key, T))
         return runner.replace(env_states=env_states, obs=obs, stats=stats), traj
 
-    def loss_fn(params, mb, ent_coef):
-        logp, entropy, value = policy.evaluate(params, mb["obs"], mb["action"])
-        adv = mb["adv"]
-        if config.norm_adv:
-            adv = losses.normalize_advantages(adv, mb["keep"] if config.pae_keep > 0 else None)
+    def loss_fn(params, mb, ent_coef, heads):
+        out = policy.forward(params, mb["obs"], mb["action"])
+        logp, entropy = out.log_prob, out.entropy
+        # Eq. 9.3's blend of the heads' z-scored advantages (one head: the baseline's normalisation).
+        adv = values_lib.blend_advantages(spec, mb["adv"], heads["blend"],
+                                          mb["keep"] if config.pae_keep > 0 else None, config.norm_adv)
         if config.pae_keep > 0:
             adv = jnp.where(mb["keep"], adv, 0.0)
-        total, terms = losses.ppo_loss(
-            logp, mb["logp"], adv, entropy, value, mb["value"], mb["ret"], clip_coef=config.clip_coef,
-            ent_coef=ent_coef, vf_coef=config.vf_coef, clip_vloss=config.clip_vloss,
-            weights=mb["weight"] if config.prioritized_sampling else None)
+        total, terms = head_losses(out, logp, entropy, adv, mb, ent_coef, heads)
         return total, terms
+
+    def head_losses(out, logp, entropy, adv, mb, ent_coef, heads):
+        """Eq. 3.17 with one value loss per head, each with its c_v: pg - beta H + sum_h c_h L_h."""
+        pg, stats = losses.policy_loss(logp, mb["logp"], adv, config.clip_coef,
+                                       mb["weight"] if config.prioritized_sampling else None)
+        v_losses = values_lib.head_value_losses(spec, policy._values(out.values), out.value_logits,
+                                                mb["value"], mb["ret"], heads["stats"], config.clip_coef,
+                                                config.clip_vloss)
+        ent = jnp.mean(entropy)
+        vf = heads["vf"]
+        v_term = vf[0] * v_losses[0]
+        for i in range(1, spec.num):
+            v_term = v_term + vf[i] * v_losses[i]
+        total = pg - ent_coef * ent + v_term
+        terms = {"pg_loss": pg, "v_loss": v_losses[0], "entropy": ent, **stats}
+        terms.update({f"v_loss_{name}": v_losses[i] for i, name in enumerate(spec.names) if i > 0})
+        return total, terms
+
+    def head_settings(u, stats):
+        """This update's blend weights, value-loss coefficients (phase-scheduled or the config's
+        constants) and PopArt statistics, as the loss reads them."""
+        vf = (vf_schedule(u) if vf_schedule is not None else
+              (config.vf_coef, config.vf_coef_sparse, config.vf_coef_cost))
+        blend = blend_schedule(u)
+        return {"blend": blend[: spec.num], "vf": vf, "stats": stats}
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
@@ -254,10 +300,10 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
         u = runner.update
         params_env = env_params.replace(reward_weights=reward_schedule(u))
         runner, traj = rollout(runner, k_roll, params_env)
-        last_value = policy.value(runner.params, runner.obs)
-        adv, ret = gae_lib.gae(traj.reward, traj.value, traj.terminated, traj.truncated, last_value,
-                               config.gamma, config.gae_lambda, final_values=traj.final_value,
-                               bootstrap_truncated=config.bootstrap_truncated)
+        last_value = values_lib.denormalize(spec, runner.value_stats, policy.value(runner.params, runner.obs))
+        adv, ret = values_lib.head_gae(spec, traj.head_reward, traj.value, traj.terminated, traj.truncated,
+                                       last_value, traj.final_value, config.bootstrap_truncated)
+        start_params, value_stats, value_metrics = popart(runner, ret, last_value)
         done = traj.terminated | traj.truncated
         keep = (gae_lib.pae_mask(traj.terminated, traj.truncated, config.pae_cutoff)
                 if config.pae_keep > 0 else jnp.ones_like(done))
@@ -269,12 +315,13 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
                 "adv": adv, "ret": ret, "keep": keep, "weight": weight}
         data = jax.tree.map(lambda x: x.reshape((T * B,) + x.shape[2:]), data)
         ent_coef = ent_schedule(u)
+        heads = head_settings(u, value_stats)
 
         def epoch(carry, k):
             def minibatch(carry, idx):
                 params, opt_state = carry
                 mb = jax.tree.map(lambda x: x[idx], data)
-                (loss, terms), grads = grad_fn(params, mb, ent_coef)
+                (loss, terms), grads = grad_fn(params, mb, ent_coef, heads)
                 updates, opt_state = optim_update(grads, opt_state, params)
                 params = optax.apply_updates(params, updates)
                 terms = dict(terms, loss=loss, grad_norm=optax.global_norm(grads))
@@ -284,15 +331,37 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
             return jax.lax.scan(minibatch, carry, perm)
 
         (params, opt_state), terms = jax.lax.scan(
-            epoch, (runner.params, runner.opt_state), jax.random.split(k_perm, config.update_epochs))
+            epoch, (start_params, runner.opt_state), jax.random.split(k_perm, config.update_epochs))
         metrics = {k: jnp.mean(v) for k, v in terms.items()}
         metrics.update(episode_metrics(traj, done, groups_tb, num_groups))
-        metrics["explained_variance"] = losses.explained_variance(traj.value.reshape(-1), ret.reshape(-1))
+        metrics["explained_variance"] = losses.explained_variance(traj.value[..., 0].reshape(-1),
+                                                                  ret[..., 0].reshape(-1))
         metrics["ent_coef"] = ent_coef
         metrics["learning_rate"] = schedule.learning_rate(config)(u)
         metrics["mcw_win_rate"] = wins.win_rate()
-        runner = runner.replace(params=params, opt_state=opt_state, wins=wins, key=key, update=u + 1)
+        metrics["reward_weights"] = params_env.reward_weights
+        metrics["value_mean"] = jnp.mean(traj.value, axis=(0, 1))
+        metrics.update(value_metrics)
+        if spec.num > 1:
+            metrics["advantage_weights"] = heads["blend"]
+            metrics["vf_coefs"] = jnp.stack([jnp.asarray(c, jnp.float32) for c in heads["vf"]])
+            for i, name in enumerate(spec.names[1:], 1):
+                metrics[f"explained_variance_{name}"] = losses.explained_variance(
+                    traj.value[..., i].reshape(-1), ret[..., i].reshape(-1))
+        runner = runner.replace(params=params, opt_state=opt_state, wins=wins, key=key, update=u + 1,
+                                value_stats=value_stats)
         return runner, metrics
+
+    def popart(runner: RunnerState, ret, last_value):
+        """PopArt's step after GAE (Eq. 9.4 and the output-preserving rescale), with its metrics:
+        the new statistics and how far the rescale moved the denormalised values of the
+        bootstrap observations (`popart_rescale_error`, float rounding only)."""
+        if not spec.popart:
+            return runner.params, runner.value_stats, {}
+        params, stats = values_lib.popart_step(spec, runner.params, runner.value_stats, ret)
+        after = values_lib.denormalize(spec, stats, policy.value(params, runner.obs))
+        return params, stats, {"popart_mu": stats.mu, "popart_sigma": stats.sigma,
+                               "popart_rescale_error": values_lib.rescale_error(spec, last_value, after)}
 
     def optim_update(grads, opt_state, params):
         return tx.update(grads, opt_state, params)
@@ -306,6 +375,16 @@ def make_trainer(config: TrainConfig, policy: Policy | None = None, bots=None, p
 
     return Trainer(config=config, policy=policy, batch=batch, env_params=env_params, init=init,
                    update=update, update_chunk=update_chunk, train=train)
+
+
+def _init_from(config: TrainConfig, policy: Policy, spec, batch) -> tuple:
+    """`--init-from`'s `(params, value_stats)`, loaded and checked on the host before anything is
+    traced (see `jaxrts.train.finetune`)."""
+    from jaxrts.train import finetune  # noqa: PLC0415
+
+    env_params = rollout_lib.load_params(config)
+    obs = jax.eval_shape(lambda k: batch.reset(k, env_params)[1], jax.random.PRNGKey(0))
+    return finetune.load_network(config, policy, spec, obs)
 
 
 def rewards_dim() -> int:

@@ -115,6 +115,7 @@ class StepOut:
     seat: jnp.ndarray  # (B,) int32, the learner's seat in the step
     raw: jnp.ndarray  # (B, 9)
     length: jnp.ndarray  # (B,) int32, the episode's length so far (incl. this step)
+    cost: jnp.ndarray  # (B,) float32, the cost head's reward (info["cost_reward"])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,12 +166,14 @@ class EnvBatch:
                               final_obs=_flatten_seats(info["final_observation"]),
                               winner=jnp.repeat(info["winner"].astype(jnp.int32), 2), seat=seat,
                               raw=info["raw_rewards"].reshape(-1, info["raw_rewards"].shape[-1]),
-                              length=jnp.repeat(info["episode_length"], 2))
+                              length=jnp.repeat(info["episode_length"], 2),
+                              cost=info["cost_reward"].reshape(-1))
                 o = _flatten_seats(o)
             else:
                 out = StepOut(reward=r, terminated=term, truncated=trunc, final_obs=info["final_observation"],
                               winner=info["winner"].astype(jnp.int32), seat=info["learner_seat"].astype(jnp.int32),
-                              raw=info["raw_rewards"], length=info["episode_length"])
+                              raw=info["raw_rewards"], length=info["episode_length"],
+                              cost=info["cost_reward"])
             new_states.append(s2)
             obs.append(o)
             outs.append(out)

@@ -111,6 +111,9 @@ def reward_weights(config: TrainConfig, dense: Sequence[float], sparse: Sequence
         raise ValueError(f"reward_weights: dense {dense.shape} and sparse {sparse.shape} differ in shape")
     if win_loss_index != 0:
         sparse = jnp.roll(sparse, win_loss_index)
+    if config.phase_shaped_weight is not None:
+        shaped = by_steps(config, config.phase_shaped_weight)
+        return lambda update: (lambda w: w * dense + (1.0 - w) * sparse)(shaped(update))
     if config.reward_schedule == "none":
         return lambda update: dense + 0.0 * jnp.asarray(update, jnp.float32)
     ramp = piecewise([0.0, 1.0], [config.reward_schedule_start * config.num_updates,
@@ -121,3 +124,39 @@ def reward_weights(config: TrainConfig, dense: Sequence[float], sparse: Sequence
         return (1.0 - a) * dense + a * sparse
 
     return schedule
+
+
+# ---------------------------------------------------------------------------------------------
+# The multi-phase schedule of the other quantities Table 9.2 says it moves
+
+
+def by_steps(config: TrainConfig, values: Sequence[float]) -> Schedule:
+    """`piecewise(values, phase_steps)` as a function of the update index: update u has done
+    `u * batch_size` environment steps of this run (a fine-tuning run counts from its own 0)."""
+    steps = piecewise(values, config.phase_steps)
+    return lambda update: steps(jnp.asarray(update, jnp.float32) * config.batch_size)
+
+
+def _vector_by_steps(config: TrainConfig, flat: Sequence[float], width: int) -> Schedule:
+    """Per-phase vectors of `width` values (flattened, one vector per phase endpoint), each
+    component interpolated as `by_steps`: update index -> (width,) float32."""
+    parts = [by_steps(config, [flat[p * width + i] for p in range(len(flat) // width)]) for i in range(width)]
+    return lambda update: jnp.stack([f(update) for f in parts])
+
+
+def advantage_weights(config: TrainConfig, default: Sequence[float] = (0.5, 0.3, 0.2)) -> Schedule:
+    """The blend weights (shaped, sparse, cost) of Eq. 9.3 per update: `phase_advantage_weights`
+    interpolated over the phases, else `advantage_weights` (default Table 9.3's 0.5 / 0.3 / 0.2)."""
+    if config.phase_advantage_weights is not None:
+        return _vector_by_steps(config, config.phase_advantage_weights, 3)
+    w = jnp.asarray(config.advantage_weights if config.advantage_weights is not None else default, jnp.float32)
+    return lambda update: w + 0.0 * jnp.asarray(update, jnp.float32)
+
+
+def value_coefs(config: TrainConfig) -> Schedule:
+    """The value-loss coefficients (shaped, sparse, cost) per update: `phase_vf_coef`
+    interpolated over the phases, else `vf_coef` / `vf_coef_sparse` / `vf_coef_cost`."""
+    if config.phase_vf_coef is not None:
+        return _vector_by_steps(config, config.phase_vf_coef, 3)
+    c = jnp.asarray((config.vf_coef, config.vf_coef_sparse, config.vf_coef_cost), jnp.float32)
+    return lambda update: c + 0.0 * jnp.asarray(update, jnp.float32)

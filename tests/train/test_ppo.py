@@ -106,7 +106,7 @@ def test_win_windows_keep_last_outcomes():
     np.testing.assert_allclose(np.sort(np.asarray(w.outcomes[0])), [0.0, 1.0, 1.0])
 
 
-@pytest.mark.parametrize("flag", ["popart", "triple_value_heads", "augment_symmetry", "aux_spatial"])
+@pytest.mark.parametrize("flag", ["adaptive_opponents", "augment_symmetry", "aux_spatial"])
 def test_unsupported_flags_are_refused_by_name(flag):
     with pytest.raises(ConfigError, match=flag):
         ppo.make_trainer(SMALL.replace(**{flag: True}), bots=BOTS)
