@@ -18,6 +18,7 @@ import dataclasses
 import json
 import sys
 import time
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -156,6 +157,9 @@ class RunResult:
     history: list[dict]
     final_eval: dict | None
     trainer: ppo.Trainer
+    seeds: list["RunResult"] | None = None
+    """With `num_seeds > 1`: one result per seed (its run directory `seed_<value>/`, its own
+    runner, history and final evaluation); the top-level `runner` is the stacked one."""
 
 
 def _eval_key(config: TrainConfig, update: int):
@@ -174,13 +178,13 @@ def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None
     `checkpoint.RESUME_FREE_FIELDS` (e.g. the interrupted run being resumed); its traced and
     compiled programs are reused instead of built again."""
     if config.num_seeds != 1:
-        raise ConfigError(f"num_seeds={config.num_seeds}: the host loop trains one seed; vmap "
-                          "`ppo.make_train(config)` over `ppo.seed_keys(config)` for several")
+        return run_seeds(config, bots=bots, policy=policy, stream=stream, tensorboard=tensorboard,
+                         max_chunks=max_chunks, final_eval=final_eval, trainer=trainer)
     bots = rollout_lib.registry_bots() if bots is None else bots
     if trainer is None:
         trainer = ppo.make_trainer(config, policy=policy, bots=bots)
     else:
-        conflicts = ckpt.config_conflicts(trainer.config, config)
+        conflicts = _trainer_conflicts(trainer.config, config)
         if conflicts:
             raise ConfigError("run(trainer=...): the trainer was built for another computation: "
                               + "; ".join(conflicts))
@@ -250,13 +254,142 @@ def run(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None
     return RunResult(run_dir=run_dir, runner=runner, history=history, final_eval=final, trainer=trainer)
 
 
+# Fields the compiled programs do not depend on beyond checkpoint.RESUME_FREE_FIELDS: the seed
+# enters only as the PRNG key argument, and the number of seeds only in the host loop.
+TRAINER_FREE_FIELDS = frozenset({"seed", "num_seeds"})
+
+
+def _trainer_conflicts(built: TrainConfig, config: TrainConfig) -> list[str]:
+    return [c for c in ckpt.config_conflicts(built, config) if c.split(":", 1)[0] not in TRAINER_FREE_FIELDS]
+
+
+def seed_config(config: TrainConfig, index: int) -> TrainConfig:
+    """Seed `index` of a `num_seeds` run as a single-seed run of its own: seed `seed + index`,
+    run directory `run_dir/exp_name/seed_<seed + index>/` (so it can be evaluated, loaded by the
+    tournament or resumed alone like any run)."""
+    value = config.seed + index
+    return config.replace(seed=value, num_seeds=1, exp_name=f"{config.exp_name}/seed_{value}")
+
+
+# The vmapped chunk programs per trainer (keyed by its update_chunk), so that the runs of one
+# trainer in a process (an interrupted run and its resumption) trace and compile them once.
+_SEED_CHUNKS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _seed_chunk(trainer: ppo.Trainer, n: int, fast: bool):
+    table = _SEED_CHUNKS.setdefault(trainer.update_chunk, {})
+    if (n, fast) not in table:
+        table[(n, fast)] = jit(jax.vmap(lambda r: trainer.update_chunk(r, n)), fast)
+    return table[(n, fast)]
+
+
+def run_seeds(config: TrainConfig, bots: dict | None = None, policy: ppo.Policy | None = None,
+              stream=sys.stdout, tensorboard: bool = True, max_chunks: int | None = None,
+              final_eval: bool = True, trainer: ppo.Trainer | None = None) -> RunResult:
+    """`--num-seeds N`: the N seeds' updates vmapped in one compiled chunk, and per seed what a
+    single-seed run does after each chunk (TensorBoard scalars, evaluation, checkpoint, history),
+    in `run_dir/exp_name/seed_<value>/` (`seed_config`). Seed s starts from exactly the state
+    its single-seed run starts from (`init` of key `seed + s`); the vmapped updates then match
+    the single-seed runs up to float rounding (vmapped sums may round differently). `--resume`
+    restores every seed's newest checkpoint, which must all be after the same update."""
+    n_seeds = config.num_seeds
+    if config.replay_gif:
+        raise ConfigError(f"replay_gif with num_seeds={n_seeds}: render one seed's run "
+                          "(`run_dir/exp_name/seed_<value>`) instead")
+    bots = rollout_lib.registry_bots() if bots is None else bots
+    if trainer is None:
+        trainer = ppo.make_trainer(config, policy=policy, bots=bots)
+    elif _trainer_conflicts(trainer.config, config):
+        raise ConfigError("run(trainer=...): the trainer was built for another computation: "
+                          + "; ".join(_trainer_conflicts(trainer.config, config)))
+    seeds = [seed_config(config, i) for i in range(n_seeds)]
+    dirs = [Path(c.run_dir) / c.exp_name for c in seeds]
+    top = Path(config.run_dir) / config.exp_name
+    histories: list[list[dict]] = [[] for _ in seeds]
+    if config.resume:
+        template = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+        runners = []
+        for i, (c, d) in enumerate(zip(seeds, dirs)):
+            last = ckpt.latest(d)
+            if last is None:
+                raise ckpt.CheckpointError(f"--resume: no finished checkpoint under {ckpt.checkpoint_dir(d)}")
+            r, meta = ckpt.restore(last, template, c)
+            runners.append(r)
+            histories[i] = list(meta["host"].get("history", []))
+        updates = sorted({int(r.update) for r in runners})
+        if len(updates) != 1:
+            raise ckpt.CheckpointError(f"--resume: the seeds' newest checkpoints are after different updates "
+                                       f"({', '.join(f'{d.name}: {int(r.update)}' for d, r in zip(dirs, runners))})")
+    else:
+        busy = [str(d) for d in dirs if ckpt.list_checkpoints(d)]
+        if busy:
+            raise ConfigError(f"run directories {', '.join(busy)} already have checkpoints: pass --resume to "
+                              "continue them or choose another exp_name")
+        init = jit(trainer.init, config.xla_fast_compile)
+        runners = [init(jax.random.PRNGKey(c.seed)) for c in seeds]
+    runner = jax.tree.map(lambda *xs: jnp.stack(xs), *runners)
+    save_config(config, top)
+    for c, d in zip(seeds, dirs):
+        save_config(c, d)
+    loggers = [RunLogger(d, config.num_updates * config.batch_size, enabled=tensorboard,
+                         stream=stream if i == 0 else None) for i, d in enumerate(dirs)]
+    group_names = [f"{g.name}" if g.kind == "bot" else "selfplay" for g in trainer.batch.groups]
+    names = eval_bots(config)
+    evaluator = (make_evaluator(trainer, bots, names, config.eval_games, config.eval_deterministic)
+                 if config.eval_interval and config.eval_games else None)
+    chunks: dict[int, Any] = {}
+    update = int(jax.device_get(runner.update)[0])
+    done_chunks = 0
+    seed_of = lambda tree, i: jax.tree.map(lambda x: x[i], tree)  # noqa: E731
+    try:
+        while update < config.num_updates and (max_chunks is None or done_chunks < max_chunks):
+            n = min(config.updates_per_chunk, config.num_updates - update)
+            if n not in chunks:
+                chunks[n] = _seed_chunk(trainer, n, config.xla_fast_compile)
+            t0 = time.time()
+            runner, metrics = chunks[n](runner)
+            metrics = jax.device_get(metrics)
+            elapsed = time.time() - t0
+            update += n
+            done_chunks += 1
+            step = update * config.batch_size
+            for i, (c, d) in enumerate(zip(seeds, dirs)):
+                scalars = summarize(seed_of(metrics, i), group_names)
+                r_i = seed_of(runner, i)
+                if evaluator is not None and (update % config.eval_interval < n or update == config.num_updates):
+                    res = evaluator(r_i.params, _eval_key(c, update))
+                    scalars.update({f"eval/{k}": v for k, v in win_rates(res).items()})
+                loggers[i].log(step, scalars, sps_steps=n * config.batch_size * n_seeds, elapsed=elapsed)
+                histories[i].append({"update": update, "step": step, **scalars})
+                ckpt.save(d, update, r_i, c, host={"history": histories[i]})
+                (d / HISTORY_FILE).write_text(json.dumps(histories[i], indent=1))
+        finals: list[dict | None] = [None] * n_seeds
+        if final_eval and update >= config.num_updates and config.final_eval_games:
+            final_evaluator = (evaluator if evaluator is not None and config.final_eval_games == config.eval_games
+                               else make_evaluator(trainer, bots, names, config.final_eval_games,
+                                                   config.eval_deterministic))
+            for i, (c, d) in enumerate(zip(seeds, dirs)):
+                finals[i] = final_evaluator(seed_of(runner, i).params, _eval_key(c, -1 & 0x7FFFFFFF))
+                (d / FINAL_EVAL_FILE).write_text(json.dumps(finals[i], indent=1))
+                if stream is not None:
+                    stream.write(f"final evaluation ({d.name}): " + ", ".join(
+                        f"{k} {v['wins']}/{v['games']} won" for k, v in finals[i].items()) + "\n")
+    finally:
+        for lg in loggers:
+            lg.close()
+    per_seed = [RunResult(run_dir=d, runner=seed_of(runner, i), history=histories[i], final_eval=finals[i],
+                          trainer=trainer) for i, d in enumerate(dirs)]
+    return RunResult(run_dir=top, runner=runner, history=[], final_eval=None, trainer=trainer, seeds=per_seed)
+
+
 def main(argv=None):
     """`python -m jaxrts.train.trainer --exp-name x --map ... --opponents ...` (see TrainConfig)."""
     from jaxrts.train.config import parse_cli  # noqa: PLC0415
 
     config = parse_cli(argv)
     result = run(config)
-    print(f"run directory: {result.run_dir}")
+    for r in result.seeds or [result]:
+        print(f"run directory: {r.run_dir}")
 
 
 if __name__ == "__main__":
