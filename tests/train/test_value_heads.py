@@ -160,3 +160,31 @@ def test_contradictory_settings_refused_before_compiling(changes, words):
 
 def test_phase_values_with_defaults_validate():
     validate(PHASED, ported=frozenset(BOTS))
+
+
+def test_init_from_a_popart_run_keeps_or_folds_its_statistics(phased, tmp_path):
+    """`--init-from` a PopArt run: with PopArt on here too the statistics come along; without
+    it they are folded into the value layers, so the shaped and cost values are the source's
+    denormalised ones (the sparse head has its tanh bound only without PopArt, so it differs)."""
+    from jaxrts.train import checkpoint as ck
+    from jaxrts.train.config import save_config
+
+    tr, runner, _ = phased
+    run_dir = tmp_path / "src"
+    save_config(PHASED, run_dir)
+    ck.save(run_dir, 2, runner, PHASED)
+    keep = PHASED.replace(init_from=str(run_dir))
+    t_keep = ppo.make_trainer(keep, bots=BOTS)
+    params, stats = ppo._init_from(keep, t_keep.policy, ppo.values_lib.head_spec(keep), t_keep.batch)
+    for a, b in zip(_leaves(params), _leaves(runner.params)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(stats.sigma, runner.value_stats.sigma)
+    np.testing.assert_array_equal(stats.mu, runner.value_stats.mu)
+    fold = keep.replace(popart=False)
+    t_fold = ppo.make_trainer(fold, bots=BOTS)
+    params_f, stats_f = ppo._init_from(fold, t_fold.policy, ppo.values_lib.head_spec(fold), t_fold.batch)
+    np.testing.assert_array_equal(stats_f.sigma, np.ones(3))
+    np.testing.assert_array_equal(stats_f.mu, np.zeros(3))
+    src = runner.value_stats.sigma * np.asarray(jax.jit(tr.policy.value)(runner.params, runner.obs)) + runner.value_stats.mu
+    got = np.asarray(jax.jit(t_fold.policy.value)(params_f, runner.obs))
+    np.testing.assert_allclose(got[:, [0, 2]], src[:, [0, 2]], rtol=1e-5, atol=1e-6)
