@@ -17,9 +17,14 @@ run cut into chunks is bit-identical to one that is not.
 
 Supported Table 9.2 mechanisms: `--hierarchical-mask`, `--autoregressive`, `--gelu`,
 `--spp-critic` (network options), `--pae-keep`, `--prioritized-sampling` (MCW), `--reward-schedule`,
-`--phase-steps` with `--phase-lr` / `--phase-ent-coef`, `--reward-unit-build-time`,
-`--extended-obs`, `--filtered-masks`, `--reserved-obs` (env options), and `--bootstrap-truncated`.
-The others are refused by `check_supported` with the flag's name (never silently ignored).
+`--phase-steps` with `--phase-lr` / `--phase-ent-coef` / `--phase-shaped-weight` /
+`--phase-advantage-weights` / `--phase-vf-coef`, `--reward-unit-build-time`,
+`--triple-value-heads` with `--advantage-weights`, `--popart`, `--hl-gauss` (the value side,
+`jaxrts.train.values`: a GAE per head, the blend of Eq. 9.3, PopArt's statistics in the
+`RunnerState` and its rescale inside the update), `--extended-obs`, `--filtered-masks`,
+`--reserved-obs` (env options), `--bootstrap-truncated`, and `--init-from` (the network a run
+starts from, `jaxrts.train.finetune`). The others are refused by `check_supported` with the
+flag's name (never silently ignored).
 """
 
 from __future__ import annotations

@@ -4,9 +4,11 @@ The thesis anneals the learning rate (2.5e-4 → 0) and the entropy coefficient 
 linearly over training (Table 9.1), the way CleanRL does: update `u` (0-based) of `U` uses
 `start + (end - start) * u / U`, so the first update uses the start value and the end value is
 approached, never reached, at the last update. The multi-phase scheduler of Figure 9.3 holds
-plateau values and interpolates between them over given step windows; it drives the learning rate
-and entropy when `--phase-steps` is given, and the dense→sparse reward weights (`--reward-schedule
-linear`) are the same shape with one window.
+plateau values and interpolates between them over given step windows; with `--phase-steps` it
+drives the learning rate, entropy, shaped-reward weight, advantage blend weights and value-loss
+coefficients (each `--phase-*` given replaces that quantity's constant or linear annealing), and
+the dense→sparse reward weights (`--reward-schedule linear`) are the same shape with one window.
+Phase steps are this run's environment steps (`update * batch_size`; a fine-tuning run starts at 0).
 
 All functions accept Python numbers or traced JAX scalars, so they run inside `jit`/`scan` (the
 update index is a traced loop counter there) and on the host alike.
