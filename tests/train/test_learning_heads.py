@@ -12,7 +12,9 @@ and PassiveAI in one batch (40 games each); the PassiveAI games are reported, no
 
 Measured on the shared 2-core CPU (2026-12-21, load ~11, so the times are not CI's): with the
 flags on, RandomBiasedAI 30/40 won (8 draws, 2 losses), PassiveAI 38/40, after 39,936 steps
-(1,720 s of compile and training at that load, 169 s of evaluation).
+(1,720 s of compile and training at that load, 169 s of evaluation); with the flags off,
+RandomBiasedAI 31/40 (7 draws, 2 losses), PassiveAI 40/40 (473 s of compile and training, the
+load had dropped; 251 s of evaluation): 1 game, 2.5 points apart.
 """
 
 from __future__ import annotations
