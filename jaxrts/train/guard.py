@@ -11,7 +11,8 @@ computes anyway: a non-finite gradient makes its global norm non-finite) and the
   with `diverged_at` set to the failing update's number; every later update of the chunk is a
   no-op (`lax.cond`, so nothing is computed). The host saves that state under its own update
   number and exits non-zero, naming the update, the step and the first non-finite term.
-- `skip`: the parameters and optimiser state keep their pre-update values, everything else (the
+- `skip`: what the update learns (the parameters, the optimiser state, PopArt's statistics) keeps
+  its pre-update values, everything else (the
   env states the rollout advanced, the key, the update counter) moves on, and the update is
   counted in `skipped`; the next update draws new data.
 - `off`: no check (the pre-guard program; for measuring the guard's cost).
@@ -59,10 +60,11 @@ def _select(ok, new, old):
     return jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, old)
 
 
-def guarded(update: Callable, mode: str) -> Callable:
+def guarded(update: Callable, mode: str, learned: tuple[str, ...] = ("params", "opt_state")) -> Callable:
     """Wrap `update(runner) -> (runner, metrics, flags)` (flags from `finite_flags`) into
     `update(runner) -> (runner, metrics)` with the guard of `mode`. The runner must have a
-    `guard: GuardState` field, `params`, `opt_state` and `update` (the update counter)."""
+    `guard: GuardState` field and `update` (the update counter); `learned` names the fields that
+    `skip` keeps at their pre-update values."""
     if mode not in MODES:
         raise ValueError(f"on_nonfinite must be one of {MODES}, got {mode!r}")
 
@@ -76,8 +78,7 @@ def guarded(update: Callable, mode: str) -> Callable:
                                term=first, skipped=g.skipped)
             out = _select(ok, new, runner).replace(guard=guard)
         else:  # skip
-            kept = new.replace(params=_select(ok, new.params, runner.params),
-                               opt_state=_select(ok, new.opt_state, runner.opt_state))
+            kept = new.replace(**{f: _select(ok, getattr(new, f), getattr(runner, f)) for f in learned})
             out = kept.replace(guard=g.replace(skipped=g.skipped + (~ok).astype(jnp.int32),
                                                term=jnp.where(ok, g.term, first)))
         metrics = dict(metrics, nonfinite=(~ok).astype(jnp.float32))

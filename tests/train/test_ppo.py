@@ -106,10 +106,21 @@ def test_win_windows_keep_last_outcomes():
     np.testing.assert_allclose(np.sort(np.asarray(w.outcomes[0])), [0.0, 1.0, 1.0])
 
 
-@pytest.mark.parametrize("flag", ["popart", "triple_value_heads", "hl_gauss", "pfsp"])
-def test_unsupported_flags_are_refused_by_name(flag):
-    with pytest.raises(ConfigError, match=flag):
-        ppo.make_trainer(SMALL.replace(**{flag: True}), bots=BOTS)
+LEAGUE = {"adaptive_opponents": {"adaptive_opponents": True},
+          "pfsp": {"pfsp": True, "selfplay_pool_size": 2},
+          "selfplay_pool_size": {"selfplay_pool_size": 2},
+          "multi_map": {"multi_map": True, "map_pool": ("maps/8x8/basesWorkers8x8A.xml", "maps/8x8/basesWorkers8x8.xml")},
+          "plr": {"plr": True, "multi_map": True,
+                  "map_pool": ("maps/8x8/basesWorkers8x8A.xml", "maps/8x8/basesWorkers8x8.xml")}}
+
+
+def test_only_the_league_fields_are_refused():
+    """Every Table 9.2 mechanism but the league's (issue 21: pool, PFSP, adaptive opponents,
+    multi-map, PLR) is implemented; those are refused by name, each on a config that validates."""
+    assert set(ppo.UNSUPPORTED_FLAGS) | {"selfplay_pool_size"} == set(LEAGUE)
+    for flag, changes in LEAGUE.items():
+        with pytest.raises(ConfigError, match=f"does not implement .*{flag}"):
+            ppo.make_trainer(SMALL.replace(**changes), bots=BOTS)
 
 
 def test_unported_bot_is_refused():
