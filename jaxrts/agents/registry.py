@@ -7,7 +7,9 @@ Every entry is a `Bot`: its policy `policy(key, params, state, bot_state, player
 deterministic (move-for-move with Java), and, for the deterministic abstraction-layer bots, its
 `rush.BotSpec` (so the runner can give each game of a batch its own bot in one program). The
 PO* bots are aliases: under full observability their extra branch never runs (spec §3.8).
-The randomised bots come from `random_bots.RANDOM_BOTS` when that module is present.
+The randomised bots come from `random_bots.RANDOM_BOTS` when that module is present;
+SimpleEconomyRush and EconomyRush (`economy.py`, Java's names: gym-microrts has none for them)
+are deterministic until their `nextInt(3)` and keep their own memory (`EconState`).
 """
 
 from __future__ import annotations
@@ -78,6 +80,14 @@ _RANDOM_JAVA = {"randomAI": "ai.RandomBiasedSingleUnitAI", "randomBiasedAI": "ai
 for _name, _policy in RANDOM_BOTS.items():
     BOTS[_name] = Bot(name=_name, policy=_policy, init_bot_state=init_bot_state,
                       java_class=_RANDOM_JAVA.get(_name, "ai." + _name), deterministic=False)
+
+# The bots with a memory of their own (`policy.init_bot_state`) and a random branch.
+from jaxrts.agents import economy  # noqa: E402
+
+for _name, _policy in (("SimpleEconomyRush", economy.simple_economy_rush),
+                       ("EconomyRush", economy.economy_rush)):
+    BOTS[_name] = Bot(name=_name, policy=_policy, init_bot_state=_policy.init_bot_state,
+                      java_class=_A + _name, deterministic=False)
 
 _LOWER = {k.lower(): k for k in BOTS}
 

@@ -111,6 +111,13 @@ class GamesResult(NamedTuple):
     fingerprints: jnp.ndarray | None
 
 
+def _init_of(bot):
+    """The bot's memory initialiser: a policy's own `init_bot_state` attribute (bots with a
+    memory other than the abstraction layer's table, e.g. `economy.economy_rush`), else the
+    table's."""
+    return getattr(bot, "init_bot_state", init_bot_state)
+
+
 def _as_policy(bot):
     """`(policy(spec, key, params, state, bs, player), spec or None)`."""
     if isinstance(bot, BotSpec):
@@ -158,11 +165,12 @@ def play_games(params: GameParams, bot0, bot1, num_envs: int, key=None,
         return new, bs0, bs1, stop, info.winner, info.terminated, fp
 
     step_all = vmap_games(one_cycle, in_axes=(p_axis, s0_axis, s1_axis, 0, 0, 0, 0))
-    init_one = lambda params: (game.init(params), init_bot_state(params))  # noqa: E731
+    init_one = lambda params: (game.init(params), _init_of(bot0)(params),  # noqa: E731
+                               _init_of(bot1)(params))
     if batched_params:
-        state, bs = jax.vmap(init_one)(params)
+        state, bs0, bs1 = jax.vmap(init_one)(params)
     else:
-        state, bs = jax.vmap(lambda _: init_one(params))(jnp.arange(num_envs))
+        state, bs0, bs1 = jax.vmap(lambda _: init_one(params))(jnp.arange(num_envs))
     done = jnp.zeros((num_envs,), bool)
     winner = jnp.full((num_envs,), -1, jnp.int8)
     over = jnp.zeros((num_envs,), bool)
@@ -188,7 +196,7 @@ def play_games(params: GameParams, bot0, bot1, num_envs: int, key=None,
         over = jnp.where(done, over, term)
         return t + 1, key, state, bs0, bs1, done | stop, winner, over, fps
 
-    c = (jnp.int32(0), key, state, bs, bs, done, winner, over, fps)
+    c = (jnp.int32(0), key, state, bs0, bs1, done, winner, over, fps)
     _, _, state, _, _, done, winner, over, fps = jax.lax.while_loop(cond, body, c)
     return GamesResult(winner=winner, cycles=state.time, over=over,
                        fingerprints=fps if record else None)
@@ -224,7 +232,7 @@ def rollout(params: GameParams, bot0, bot1, num_envs: int, num_cycles: int, key=
     p0, spec0 = _as_policy(bot0)
     p1, spec1 = _as_policy(bot1)
     spec0, spec1 = _batch_spec(spec0, num_envs), _batch_spec(spec1, num_envs)
-    fresh_bs = init_bot_state(params)
+    fresh_bs0, fresh_bs1 = _init_of(bot0)(params), _init_of(bot1)(params)
 
     def one_cycle(spec0, spec1, state, bs0, bs1, key):
         k0, k1 = jax.random.split(key)
@@ -233,8 +241,8 @@ def rollout(params: GameParams, bot0, bot1, num_envs: int, num_cycles: int, key=
         new, info = game.step(params, state, a0, a1)
         done = info.terminated | info.truncated
         new = game.reset_where(params, new, done)
-        bs0 = jax.tree.map(lambda f, b: jnp.where(done, f, b), fresh_bs, bs0)
-        bs1 = jax.tree.map(lambda f, b: jnp.where(done, f, b), fresh_bs, bs1)
+        bs0 = jax.tree.map(lambda f, b: jnp.where(done, f, b), fresh_bs0, bs0)
+        bs1 = jax.tree.map(lambda f, b: jnp.where(done, f, b), fresh_bs1, bs1)
         return new, bs0, bs1, done, info.terminated & (info.winner == 0), \
             info.terminated & (info.winner == 1)
 
@@ -242,7 +250,8 @@ def rollout(params: GameParams, bot0, bot1, num_envs: int, num_cycles: int, key=
                                               None if spec1 is None else 0, 0, 0, 0, 0))
     if state is None:
         state = jax.vmap(lambda _: game.init(params))(jnp.arange(num_envs))
-    bs = jax.vmap(lambda _: fresh_bs)(jnp.arange(num_envs))
+    bs0 = jax.vmap(lambda _: fresh_bs0)(jnp.arange(num_envs))
+    bs1 = jax.vmap(lambda _: fresh_bs1)(jnp.arange(num_envs))
 
     def body(c, _):
         key, state, bs0, bs1, fin, w0, w1 = c
@@ -252,6 +261,6 @@ def rollout(params: GameParams, bot0, bot1, num_envs: int, num_cycles: int, key=
         return (key, state, bs0, bs1, fin + jnp.sum(done), w0 + jnp.sum(a), w1 + jnp.sum(b)), None
 
     z = jnp.zeros((), jnp.int32)
-    (_, state, _, _, fin, w0, w1), _ = jax.lax.scan(body, (key, state, bs, bs, z, z, z), None,
+    (_, state, _, _, fin, w0, w1), _ = jax.lax.scan(body, (key, state, bs0, bs1, z, z, z), None,
                                                     length=num_cycles)
     return RolloutResult(finished=fin, wins0=w0, wins1=w1, state=state)
