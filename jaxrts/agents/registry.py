@@ -89,6 +89,14 @@ for _name, _policy in (("SimpleEconomyRush", economy.simple_economy_rush),
     BOTS[_name] = Bot(name=_name, policy=_policy, init_bot_state=_policy.init_bot_state,
                       java_class=_A + _name, deterministic=False)
 
+from jaxrts.agents import mayari as _mayari  # noqa: E402
+
+# gym-microrts' `microrts_ai.mayari` and the jar's class `mayariBot.mayari`.
+for _name in ("mayari", "mayariBot.mayari"):
+    BOTS[_name] = Bot(name=_name, policy=_mayari.mayari_policy,
+                      init_bot_state=_mayari.init_mayari_state,
+                      java_class="mayariBot.mayari", deterministic=False)
+
 _LOWER = {k.lower(): k for k in BOTS}
 
 
