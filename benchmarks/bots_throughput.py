@@ -19,6 +19,8 @@ after `--java-warmup` untimed ones (JIT warm-up); the Python↔Java calls are in
 
     python benchmarks/bots_throughput.py --quick          # smoke run
     python benchmarks/bots_throughput.py                  # the run in docs/BENCHMARKS.md
+    python benchmarks/bots_throughput.py --bots mayari LightRush --envs 1 256 1024
+                                                          # Mayari's bot loop (issue 26)
 """
 
 from __future__ import annotations
@@ -41,23 +43,42 @@ def jax_run(map_path, bot0, bot1, num_envs, cycles, repeats):
     from jaxrts.env.maps import load_map
 
     params = load_map(map_path)
-    s0, s1 = registry.get_bot(bot0).spec, registry.get_bot(bot1).spec
-    fn = jax.jit(runner.rollout, static_argnames=("num_envs", "num_cycles"))
+    # A deterministic abstraction-layer bot as its BotSpec (data); any other bot (Mayari, the
+    # economy and random bots) as its policy, closed over.
+    b0, b1 = registry.get_bot(bot0), registry.get_bot(bot1)
+    a0 = b0.spec if b0.spec is not None else b0.policy
+    a1 = b1.spec if b1.spec is not None else b1.policy
+    fn = jax.jit(lambda params, key: runner.rollout(params, a0, a1, num_envs=num_envs,
+                                                     num_cycles=cycles, key=key))
     key = jax.random.PRNGKey(0)
     t0 = time.perf_counter()
-    out = fn(params, s0, s1, num_envs=num_envs, num_cycles=cycles, key=key)
+    out = fn(params, key)
     jax.block_until_ready(out)
     first = time.perf_counter() - t0
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = fn(params, s0, s1, num_envs=num_envs, num_cycles=cycles, key=key)
+        out = fn(params, key)
         jax.block_until_ready(out)
         times.append(time.perf_counter() - t0)
     t = statistics.median(times)
     return dict(num_envs=num_envs, cycles=cycles, compile_s=first - t, run_s=t,
                 cps=num_envs * cycles / t, finished=int(out.finished), wins0=int(out.wins0),
                 wins1=int(out.wins1))
+
+
+def java_bot(name, utt):
+    """The Java bot `name` (the oracle's list, else the registry's Java class built with the
+    game's unit-type table, e.g. Mayari's `mayariBot.mayari`)."""
+    import jpype
+
+    from jaxrts.agents import registry
+    from jaxrts.validation import oracle
+
+    try:
+        return oracle.make_bot(name, utt)
+    except ValueError:
+        return jpype.JClass(registry.get_bot(name).java_class)(utt)
 
 
 def java_run(map_path, bot0, bot1, cycles, warmup, cap):
@@ -68,7 +89,7 @@ def java_run(map_path, bot0, bot1, cycles, warmup, cap):
     J = oracle.java_classes()
     oracle.silence_java_output()
     g = oracle.JavaGame(map_path)
-    b0, b1 = oracle.make_bot(bot0, g.utt), oracle.make_bot(bot1, g.utt)
+    b0, b1 = java_bot(bot0, g.utt), java_bot(bot1, g.utt)
     gs = g.gs
     games = wins0 = 0
 
@@ -85,7 +106,7 @@ def java_run(map_path, bot0, bot1, cycles, warmup, cap):
                 wins0 += int(gs.winner()) == 0
                 g.reset()
                 gs = g.gs
-                b0, b1 = oracle.make_bot(bot0, g.utt), oracle.make_bot(bot1, g.utt)
+                b0, b1 = java_bot(bot0, g.utt), java_bot(bot1, g.utt)
 
     run(warmup)
     games = wins0 = 0

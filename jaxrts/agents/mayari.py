@@ -312,29 +312,24 @@ class G:
         ncell = self.cell_of(nx, ny)
         fields = self.bfs_fields(bl, ncell, active)  # (4, size)
         t_open = ~bl.at[tcell].get(mode="fill", fill_value=True)
-        # prox_t[n] = 0 if n == t; D_n[t] if t open; else 1 + min over t's open neighbours.
-        best = jnp.full(tx.shape, MIN, jnp.int32)
-        bdir = jnp.full(tx.shape, -1, jnp.int32)
-        for i, (a, b, d) in enumerate(NEIGH):
-            f = fields[i]
-            via = jnp.full(tx.shape, BIG, jnp.int32)
-            for da, db in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-                cc = self.cell_of(tx + da, ty + db)
-                v = f.at[cc].get(mode="fill", fill_value=BIG)
-                via = jnp.minimum(via, jnp.where(v < BIG, v + 1, BIG))
-            direct = jnp.where(t_open, f.at[tcell].get(mode="fill", fill_value=BIG), BIG)
-            prox = jnp.minimum(direct, via)
-            same = (nx[i] == tx) & (ny[i] == ty)
-            prox = jnp.where(same, 0, prox)
-            prox = jnp.where(prox <= self.max_dist, prox, BIG)
-            px, py = nx[i], ny[i]
-            cand_ok = (self.inb(px, py) & ~self.wall_at(px, py) & (self.unit_at(px, py) < 0)
-                       & (prox < BIG))
-            eu = jnp.floor(jnp.sqrt(((px - tx) ** 2 + (py - ty) ** 2).astype(jnp.float32)))
-            fit = -1000 * prox - eu.astype(jnp.int32)
-            take = cand_ok & (fit > best)
-            best = jnp.where(take, fit, best)
-            bdir = jnp.where(take, d, bdir)
+        # prox_t[n] = 0 if n == t; D_n[t] if t is open; else 1 + min over t's neighbours.
+        tcells = jnp.stack([tcell] + [self.cell_of(tx + da, ty + db)
+                                      for da, db in ((1, 0), (-1, 0), (0, 1), (0, -1))])
+        fpad = jnp.concatenate([fields, jnp.full((4, 1), BIG, jnp.int32)], axis=1)
+        vals = fpad[:, tcells]  # (4 neighbours, 5 cells, K)
+        direct = jnp.where(t_open, vals[:, 0], BIG)
+        via = jnp.min(jnp.where(vals[:, 1:] < BIG, vals[:, 1:] + 1, BIG), axis=1)
+        prox = jnp.minimum(direct, via)
+        prox = jnp.where((nx[:, None] == tx) & (ny[:, None] == ty), 0, prox)
+        prox = jnp.where(prox <= self.max_dist, prox, BIG)
+        n_ok = self.inb(nx, ny) & ~self.wall_at(nx, ny) & (self.unit_at(nx, ny) < 0)
+        cand_ok = n_ok[:, None] & (prox < BIG)
+        eu2 = ((nx[:, None] - tx) ** 2 + (ny[:, None] - ty) ** 2).astype(jnp.float32)
+        fit = -1000 * prox - jnp.floor(jnp.sqrt(eu2)).astype(jnp.int32)
+        fit = jnp.where(cand_ok, fit, MIN)
+        pick = jnp.argmax(fit, axis=0)  # the first best, in allPosDist order
+        ndirs = jnp.asarray([d for _, _, d in NEIGH], jnp.int32)
+        bdir = jnp.where(jnp.any(cand_ok, axis=0), ndirs[pick], -1)
         has_bfs = bdir >= 0
         ok = nonnull & has_bfs & self.move_ok(c, ux, uy, jnp.maximum(bdir, 0))
         return ok, bdir, nonnull & ~has_bfs
@@ -445,14 +440,14 @@ class G:
 
     def produce_in_order(self, c: Cycle, u, ptype, dirs_key, active):
         """Try `produce` in the directions sorted by `dirs_key` (4,) ascending, ties in `DIRS`
-        order; the first success."""
-        order = jnp.argsort(dirs_key, stable=True)
-        done = jnp.asarray(False)
-        for i in range(4):
-            d = jnp.asarray(DIRS, jnp.int32)[order[i]]
-            c, ok = self.produce(c, u, d, ptype, active & ~done)
-            done = done | ok
-        return c, done
+        order; the first success. A failed `produce` changes nothing, so this is the first
+        direction that passes `produce`'s per-direction tests, produced once."""
+        cost = rules.by_type(self.cost, ptype)
+        dirs = jnp.asarray(DIRS, jnp.int32)[jnp.argsort(dirs_key, stable=True)]
+        fx, fy = self.future(self.x[u], self.y[u], dirs)
+        ok = self.pos_free(c, fx, fy) & self.produce_allowed(self.x[u], self.y[u], dirs, cost)
+        d = dirs[jnp.argmax(ok)]
+        return self.produce(c, u, d, ptype, active & jnp.any(ok))
 
 
 def _init_cycle(g: G) -> Cycle:
@@ -610,7 +605,7 @@ def _build_barracks(g: G, c: Cycle) -> Cycle:
     kb = min(BASES_CONSIDERED, g.n)
     bslots = border[:kb]
     bvalid = jnp.arange(kb) < nb
-    sep_b = jnp.stack([g.separated(c, bslots[i], go & bvalid[i]) for i in range(kb)])
+    sep_b = jax.vmap(lambda b, a: g.separated(c, b, a))(bslots, go & bvalid)
     sx = jnp.stack([g.x[bslots[i]] + a for i in range(kb) for a, _ in _RING2])
     sy = jnp.stack([g.y[bslots[i]] + b for i in range(kb) for _, b in _RING2])
     svalid = jnp.repeat(bvalid, len(_RING2))
@@ -622,7 +617,7 @@ def _build_barracks(g: G, c: Cycle) -> Cycle:
         valid = onb & ~((s >= 0) & ((t == BASE) | (t == BARRACKS)))
         b, _ = g.closest(px, py, bases)
         bi = jnp.argmax(bslots == b)
-        sep = jnp.where(jnp.any(bslots == b), sep_b[bi], g.separated(c, b, False))
+        sep = jnp.where(jnp.any(bslots == b), sep_b[bi], True)  # (beyond the cap)
         sep_score = -_block_penalty(g, px, py, True) * 10
         # deseretScore: base to the nearest barracks / future barracks, halved.
         d_all = jnp.minimum(
@@ -636,9 +631,8 @@ def _build_barracks(g: G, c: Cycle) -> Cycle:
     scores = jax.vmap(site_score)(sx, sy)
     scores = jnp.where(svalid, scores, MIN)
     k = scores.shape[0]
-    taken = jnp.zeros((k,), bool)
-    done = jnp.asarray(False)
-    for _attempt in range(2):
+    def attempt(_, carry):
+        c, taken, done = carry
         avail = svalid & ~taken
         m = jnp.max(jnp.where(avail, scores, MIN))
         ci = jnp.argmax(avail & (scores == m))
@@ -653,11 +647,12 @@ def _build_barracks(g: G, c: Cycle) -> Cycle:
         c, moved = g.move_towards(c, w, px, py, live & (dist != 1))
         d = P.neighbour_direction(g.x[w], g.y[w], px, py)
         c, built = g.produce(c, w, jnp.maximum(d, 0), BARRACKS, live & (dist == 1))
-        ok = moved | built
-        done = done | ok
-        # stop after a MIN (break) as well: nothing more happens in either case
-        done = done | (go & ~live)
-        taken = taken.at[ci].set(True)
+        # A success ends buildBracks; so does a MIN site or worker (Java's `break`).
+        done = done | moved | built | (go & ~live)
+        return c, taken.at[ci].set(True), done
+
+    # At most two sites are tried ("sometimes better to wait to next round").
+    c, _, _ = jax.lax.fori_loop(0, 2, attempt, (c, jnp.zeros((k,), bool), ~go))
     return c
 
 
@@ -816,54 +811,54 @@ def _worker_action(g: G, c: Cycle, bs: MayariState):
     remembered = remembered & jnp.any(bases)
     mem_order = P.argsort_valid(bs.mem_rank, remembered)
     n_mem = jnp.sum(remembered).astype(jnp.int32)
-    count0 = jnp.zeros((n,), jnp.int32)
-
-    def mem_body(i, carry):
-        c, cnt = carry
-        h = mem_order[jnp.minimum(i, n - 1)]
-        active = i < n_mem
-        b, _ = g.closest(g.x[h], g.y[h], bases)
-        go = active & ~g.busy(c)[h] & (g.carry_res[h] == 0)
-        c = _go_harvesting(g, c, h, go)
-        cnt = cnt.at[jnp.where(active, b, n)].add(1, mode="drop")
-        return c, cnt
-
-    c, cnt = jax.lax.fori_loop(0, batch_max(n_mem), mem_body, (c, count0))
-    has_entry = cnt > 0
-    bs_mask = bases & ~(has_entry & (cnt >= per_base))
     ws_mask = workers & ~remembered
-    # Recruiting.
     mem_rank, mem_key, next_rank = bs.mem_rank, bs.mem_key, bs.next_rank
     mem_rank = jnp.where(remembered, mem_rank, -1)
+    dres = P.distance_field(g.params, st, g.res)[g.cell]
 
+    # One loop for both steps (one `goHarvesting` per iteration): first the remembered
+    # harvesters in `_memHarvesters` order (each counts for its closest base), then, from the
+    # bases still short of `per_base`, the recruits.
     def cond(s):
         return s[-1]
 
     def body(s):
-        c, bsm, wsm, has_entry, mem_rank, mem_key, next_rank, _ = s
-        dres = P.distance_field(g.params, st, g.res)[g.cell]
+        c, i, cnt, has_entry, bsm, wsm, mem_rank, mem_key, next_rank, _ = s
+        in_mem = i < n_mem
+        h = mem_order[jnp.minimum(i, n - 1)]
+        bh, _ = g.closest(g.x[h], g.y[h], bases)
+        go_h = in_mem & ~g.busy(c)[h] & (g.carry_res[h] == 0)
+        # Entering the recruiting step: drop the bases with enough remembered harvesters.
+        bsm = jnp.where(i == n_mem, bases & ~(has_entry & (cnt >= per_base)), bsm)
         dbase = P.distance_field(g.params, st, bsm)[g.cell]
         score = jnp.where(g.busy(c) | (g.carry_res > 0) | ~jnp.any(g.res) | ~jnp.any(bsm),
                           1 << 24, dres + dbase)
         w, exists, val = P.first_min_ranked(wsm, score, g.rank, g.uorder)
-        live = exists & jnp.any(bsm) & (val < (1 << 24))
-        b, _ = g.closest(g.x[w], g.y[w], bsm)
-        c = _go_harvesting(g, c, w, live)
+        live = ~in_mem & exists & jnp.any(bsm) & (val < (1 << 24))
+        bw, _ = g.closest(g.x[w], g.y[w], bsm)
+        c = _go_harvesting(g, c, jnp.where(in_mem, h, w), go_h | live)
+        cnt = cnt.at[jnp.where(in_mem, bh, n)].add(1, mode="drop")
+        has_entry = has_entry.at[jnp.where(in_mem, bh, n)].set(True, mode="drop")
         mem_rank = mem_rank.at[jnp.where(live, w, n)].set(next_rank, mode="drop")
         mem_key = mem_key.at[jnp.where(live, w, n)].set(st.creation_key[w], mode="drop")
         next_rank = next_rank + live.astype(jnp.int32)
         wsm = wsm.at[jnp.where(live, w, n)].set(False, mode="drop")
-        new_entry = live & ~has_entry[b]
-        has_entry = has_entry.at[jnp.where(new_entry, b, n)].set(True, mode="drop")
-        cnt_b = jnp.where(has_entry[b], jnp.maximum(cnt[b], 1), 0)
-        drop = live & (cnt_b >= per_base)
-        bsm = bsm.at[jnp.where(drop, b, n)].set(False, mode="drop")
-        again = live & jnp.any(bsm) & jnp.any(wsm)
-        return c, bsm, wsm, has_entry, mem_rank, mem_key, next_rank, again
+        # The recruit loop puts 1 for a base without an entry and never increments it.
+        new_entry = live & ~has_entry[bw]
+        has_entry = has_entry.at[jnp.where(new_entry, bw, n)].set(True, mode="drop")
+        cnt_b = jnp.where(has_entry[bw], jnp.maximum(cnt[bw], 1), 0)
+        bsm = bsm.at[jnp.where(live & (cnt_b >= per_base), bw, n)].set(False, mode="drop")
+        i2 = i + 1
+        after_mem = bases & ~(has_entry & (cnt >= per_base))
+        next_bsm = jnp.where(i2 == n_mem, after_mem, bsm)
+        again = (i2 < n_mem) | ((in_mem | live) & jnp.any(next_bsm) & jnp.any(wsm))
+        return c, i2, cnt, has_entry, bsm, wsm, mem_rank, mem_key, next_rank, again
 
-    init = (c, bs_mask, ws_mask, has_entry, mem_rank, mem_key, next_rank,
-            jnp.any(bs_mask) & jnp.any(ws_mask))
-    c, _, _, _, mem_rank, mem_key, next_rank, _ = jax.lax.while_loop(cond, body, init)
+    zeros = jnp.zeros((n,), jnp.int32)
+    init = (c, jnp.int32(0), zeros, zeros > 0, bases, ws_mask, mem_rank, mem_key, next_rank,
+            (n_mem > 0) | (jnp.any(bases) & jnp.any(ws_mask)))
+    out = jax.lax.while_loop(cond, body, init)
+    c, mem_rank, mem_key, next_rank = out[0], out[6], out[7], out[8]
     # Carrying workers return (no base: the rest of this step is abandoned).
     has_base = jnp.any(bases)
 
@@ -889,15 +884,23 @@ def _over_powering(g: G):
     return power - epower > 0  # (int) 1.2 == 1
 
 
-def _go_combat(g: G, c: Cycle, mask) -> Cycle:
+def _go_combat(g: G, c: Cycle, workers_attack) -> Cycle:
+    """`goCombat(workers)` (if `workers_attack`, else `freeBlocks(workers)`), then `goCombat`
+    of heavies, rangeds and lights: one loop over those units in (phase, unit order)."""
     st = g.state
     moving = g.busy0 & (st.action_type.astype(jnp.int32) == MOVE)
     fx, fy = g.future(g.x, g.y, jnp.where(moving, st.action_dir.astype(jnp.int32), -1))
     n_enemy = jnp.sum(g.enemy).astype(jnp.int32)
     wide16 = g.w >= 16
+    phase = jnp.select([g.ut == WORKER, g.ut == HEAVY, g.ut == RANGED, g.ut == LIGHT],
+                       [0, 1, 2, 3], 4)
+    units = g.own & (phase < 4)
+    over = _over_powering(g)
 
     def one(c, u, active):
-        active = active & ~g.busy(c)[u] & g.can_attack[u]
+        active = active & ~g.busy(c)[u]
+        free_blocks = active & (phase[u] == 0) & ~jnp.asarray(workers_attack, bool)
+        active = active & ~free_blocks & g.can_attack[u]
         score = -(jnp.abs(g.x - g.x[u]) + jnp.abs(g.y - g.y[u]))
         score = score + jnp.where((g.ut[u] == RANGED) & (g.ut == RANGED) & (g.w > 9), 2, 0)
         score = score + jnp.where(wide16 & ((g.ut[u] == HEAVY) | (g.ut[u] == RANGED))
@@ -913,23 +916,22 @@ def _go_combat(g: G, c: Cycle, mask) -> Cycle:
         # Every candidate failed (none left untried): a ranged unit steps.
         fallback = active & ~found & (n_enemy <= g.cutoff) & (g.ut[u] == RANGED) & (n_enemy > 0)
         e0 = order[0]
-        c, stepped = g.random_step(c, u, fallback & _over_powering(g), site=2)
-        c, _ = g.random_step(c, u, fallback & ~stepped, toward=e0, site=3)
-        return c
-
-    return _loop_units(g, c, mask, one)
-
-
-def _free_blocks(g: G, c: Cycle, mask) -> Cycle:
-    def one(c, u, active):
-        active = active & ~g.busy(c)[u]
+        # freeBlocks: a free worker with a unit next to it steps at random.
         near = jnp.asarray(False)
         for a, b, _ in NEIGH:
             near = near | (g.unit_at(g.x[u] + a, g.y[u] + b) >= 0)
-        c, _ = g.random_step(c, u, active & near, site=4)
+        c, stepped = g.random_step(c, u, (fallback & over) | (free_blocks & near), site=2)
+        c, _ = g.random_step(c, u, fallback & ~stepped, toward=e0, site=3)
         return c
 
-    return _loop_units(g, c, mask, one)
+    order = P.argsort_valid(phase * g.n + g.rank, units)
+    count = jnp.sum(units).astype(jnp.int32)
+
+    def body(i, c):
+        u = order[jnp.minimum(i, g.n - 1)]
+        return one(c, u, i < count)
+
+    return jax.lax.fori_loop(0, batch_max(count), body, c)
 
 
 def _should_workers_attack(g: G, c: Cycle):
@@ -954,12 +956,7 @@ def mayari_policy(key, params: GameParams, state: GameState, bs: MayariState, pl
     c = _barracks_action(g, c)
     c = _bases_action(g, c)
     c, bs = _worker_action(g, c, bs)
-    workers = g.own & (g.ut == WORKER)
-    attack = _should_workers_attack(g, c)
-    c = jax.tree.map(lambda a, b: jnp.where(attack, a, b), _go_combat(g, c, workers),
-                     _free_blocks(g, c, workers))
-    for t in (HEAVY, RANGED, LIGHT):
-        c = _go_combat(g, c, g.own & (g.ut == t))
+    c = _go_combat(g, c, _should_workers_attack(g, c))
     return _to_list(g, c), bs.replace(random=c.random)
 
 

@@ -30,7 +30,7 @@ MAP8 = "maps/8x8/basesWorkers8x8A.xml"
 MAP16 = "maps/16x16/basesWorkers16x16A.xml"
 NAMES = ("SimpleEconomyRush", "EconomyRush")
 POLICY = {"SimpleEconomyRush": economy.simple_economy_rush, "EconomyRush": economy.economy_rush}
-JIT = {k: jax.jit(v, static_argnums=4) for k, v in POLICY.items()}
+JIT = {k: jax.jit(v) for k, v in POLICY.items()}  # player traced: one program per bot
 OPPONENTS = ("WorkerRush", "LightRush", "HeavyRush", "RangedRush", "RandomBiasedAI")
 
 
