@@ -56,6 +56,9 @@ DX = jnp.array([0, 1, 0, -1], jnp.int32)
 DY = jnp.array([-1, 0, 1, 0], jnp.int32)
 NONE_DURATION = 1  # `fillWithNones(gs, player, 1)` and `doNothing`
 BASES_CONSIDERED = 8  # buildBracks' candidate sites come from the first 8 own bases
+# "Integer.MAX_VALUE" for distance keys of `first_min_ranked`, whose packed key `value * N +
+# rank` must stay in int32: larger than any board distance, small enough for N <= 2^16.
+FAR = 1 << 14
 
 
 @struct.dataclass
@@ -665,7 +668,7 @@ def _build_base(g: G, c: Cycle) -> Cycle:
           & (g.stock - c.used >= g.cost[BASE]))
     dres = P.distance_field(g.params, g.state, g.res)[g.cell]
     key = jnp.where(g.busy(c), BIG, jnp.minimum(dres, BIG - 1))
-    w, _, _ = P.first_min_ranked(workers, jnp.where(key == BIG, 1 << 24, key), g.rank, g.uorder)
+    w, _, _ = P.first_min_ranked(workers, jnp.where(key == BIG, FAR, key), g.rank, g.uorder)
     go = go & ~g.busy(c)[w]
     done = jnp.asarray(False)
     for d in DIRS:
@@ -832,9 +835,9 @@ def _worker_action(g: G, c: Cycle, bs: MayariState):
         bsm = jnp.where(i == n_mem, bases & ~(has_entry & (cnt >= per_base)), bsm)
         dbase = P.distance_field(g.params, st, bsm)[g.cell]
         score = jnp.where(g.busy(c) | (g.carry_res > 0) | ~jnp.any(g.res) | ~jnp.any(bsm),
-                          1 << 24, dres + dbase)
+                          FAR, dres + dbase)
         w, exists, val = P.first_min_ranked(wsm, score, g.rank, g.uorder)
-        live = ~in_mem & exists & jnp.any(bsm) & (val < (1 << 24))
+        live = ~in_mem & exists & jnp.any(bsm) & (val < (FAR))
         bw, _ = g.closest(g.x[w], g.y[w], bsm)
         c = _go_harvesting(g, c, jnp.where(in_mem, h, w), go_h | live)
         cnt = cnt.at[jnp.where(in_mem, bh, n)].add(1, mode="drop")

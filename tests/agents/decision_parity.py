@@ -73,6 +73,7 @@ class ParityResult:
     random: int = 0  # of which flagged random
     mismatches: list = field(default_factory=list)  # (cycle, n_units, java, jax)
     winner: int = -1
+    first_state: object = None  # (state, bot_state) at the first mismatch, for debugging
 
     @property
     def random_fraction(self) -> float:
@@ -118,6 +119,8 @@ def play_mirror(map_path, seat, policy, init, make_me, make_opp, cap=None, prepa
         if mine != java:
             n_units = int(np.sum(np.asarray(state.alive)))
             res.mismatches.append((t, n_units, java, mine))
+            if res.first_state is None:
+                res.first_state = (state, bs_in)
             exempt = max_units_exact is not None and n_units >= max_units_exact
             if stop_at_first and not exempt:
                 break

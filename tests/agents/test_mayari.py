@@ -79,7 +79,7 @@ def test_decisions_basesWorkers8x8A(opponent, seat):
 
 
 # CI on 16x16A: three pairings; the rest is `slow`.
-CI_16 = [("WorkerRush", 1), ("LightRush", 0), ("CoacAI", 1)]
+CI_16 = [("WorkerRush", 1), ("LightRush", 0), ("CoacAI", 0)]
 
 
 @pytest.mark.parametrize("opponent,seat", CI_16)
