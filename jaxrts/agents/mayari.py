@@ -71,13 +71,15 @@ class MayariState:
     next_rank: jnp.ndarray  # () int32
     random: jnp.ndarray  # (N,) bool
     override_dir: jnp.ndarray  # (N,) int32
+    override_dir2: jnp.ndarray  # (N,) int32: a ranged unit's second random step (below)
 
 
 def init_mayari_state(params: GameParams) -> MayariState:
     n = params.num_slots
     z = jnp.zeros((n,), jnp.int32)
     return MayariState(mem_rank=z - 1, mem_key=z, next_rank=jnp.zeros((), jnp.int32),
-                       random=jnp.zeros((n,), bool), override_dir=z - 1)
+                       random=jnp.zeros((n,), bool), override_dir=z - 1,
+                       override_dir2=z - 1)
 
 
 @struct.dataclass
@@ -101,6 +103,10 @@ class Cycle:
     fut_brx_count: jnp.ndarray
     fut_heavies: jnp.ndarray
     random: jnp.ndarray
+    # A second entry for the same unit (a ranged unit's `moveInDirection` after a successful
+    # `tryMoveAway` in `goCombat`: Java appends both): its list position and direction.
+    order2: jnp.ndarray
+    dir2: jnp.ndarray
 
     def add(self, slot, do, atype, adir=0, ptype=0, tx=0, ty=0, dur=0):
         """`_pa.addUnitAction(u, ua)` where `do`."""
@@ -394,7 +400,7 @@ class G:
         c = c.add(u, do, MOVE, adir=d)
         return c.lock(self.cell_of(fx, fy), do)
 
-    def random_step(self, c: Cycle, u, active, toward=None, site=0):
+    def random_step(self, c: Cycle, u, active, toward=None, site=0, second=None):
         """`tryMoveAway(u, u)` (toward None) or `moveInDirection(u, toward-unit)`: a uniformly
         random one among the directions that move away (resp. closer), are `posFree` and
         allowed; flagged random when two or more qualify; `override_dir` replaces the draw."""
@@ -414,10 +420,20 @@ class G:
         nvalid = jnp.sum(valid)
         k = jax.random.fold_in(jax.random.fold_in(self.key, u), site)
         pick = jax.random.categorical(k, jnp.where(valid, 0.0, -jnp.inf))
-        ov = self.bs.override_dir[u]
+        if second is None:
+            second = jnp.asarray(False)
+        ov = jnp.where(second, self.bs.override_dir2[u], self.bs.override_dir[u])
         pick = jnp.where((ov >= 0) & valid[jnp.clip(ov, 0, 3)], ov, pick)
         do = nvalid > 0
-        c = self.apply_move(c, u, pick, do)
+        c = self.apply_move(c, u, pick, do & ~second)
+        # The unit's second entry (Java appends it; the engine keeps the later one).
+        two = do & second
+        i = jnp.where(two, u, self.n)
+        fx, fy = self.future(ux, uy, pick)
+        c = c.replace(order2=c.order2.at[i].set(c.count, mode="drop"),
+                      dir2=c.dir2.at[i].set(pick, mode="drop"),
+                      count=c.count + two.astype(jnp.int32))
+        c = c.lock(self.cell_of(fx, fy), two)
         c = c.replace(random=c.random.at[jnp.where(nvalid >= 2, u, self.n)].set(
             True, mode="drop"))
         return c, do
@@ -478,7 +494,7 @@ def _init_cycle(g: G) -> Cycle:
     return Cycle(order=z - 1, a_type=z, a_dir=z, a_ptype=z, a_tx=z, a_ty=z, a_dur=z,
                  count=jnp.zeros((), jnp.int32), loc=loc, used=used, newdmg=newdmg,
                  fut_brx=fut_brx, fut_brx_count=jnp.sum(brx).astype(jnp.int32),
-                 fut_heavies=fut_heavies, random=jnp.zeros((n,), bool))
+                 fut_heavies=fut_heavies, random=jnp.zeros((n,), bool), order2=z - 1, dir2=z)
 
 
 def _loop_units(g: G, c: Cycle, mask, fn):
@@ -924,7 +940,9 @@ def _go_combat(g: G, c: Cycle, workers_attack) -> Cycle:
         for a, b, _ in NEIGH:
             near = near | (g.unit_at(g.x[u] + a, g.y[u] + b) >= 0)
         c, stepped = g.random_step(c, u, (fallback & over) | (free_blocks & near), site=2)
-        c, _ = g.random_step(c, u, fallback & ~stepped, toward=e0, site=3)
+        # moveInDirection runs after tryMoveAway whatever its outcome (a second entry when
+        # the first succeeded).
+        c, _ = g.random_step(c, u, fallback, toward=e0, site=3, second=stepped & fallback)
         return c
 
     order = P.argsort_valid(phase * g.n + g.rank, units)
@@ -964,20 +982,25 @@ def mayari_policy(key, params: GameParams, state: GameState, bs: MayariState, pl
 
 
 def _to_list(g: G, c: Cycle) -> ActionList:
+    """The list in the order the entries were added, then the NONE(1) fills in unit order."""
     n = g.n
     listed = c.order >= 0
     fill = g.own & ~g.busy0 & ~listed
-    key = jnp.where(listed, c.order, n + g.rank)
-    used = listed | fill
-    slots = P.argsort_valid(key, used)
-    u = used[slots]
-    f = fill[slots]
+    second = c.order2 >= 0
+    key = jnp.concatenate([jnp.where(listed, c.order, 2 * n + g.rank), c.order2])
+    used = jnp.concatenate([listed | fill, second])
+    idx = P.argsort_valid(key, used)[:n]
+    u = used[idx]
+    is2 = idx >= n
+    slots = jnp.where(is2, idx - n, idx)
+    f = fill[slots] & ~is2
 
-    def field(arr, fill_v=0):
-        return jnp.where(u & ~f, arr[slots], jnp.where(u & f, fill_v, 0)).astype(jnp.int32)
+    def field(arr, fill_v=0, second_v=0):
+        v = jnp.where(is2, second_v, arr[slots])
+        return jnp.where(u & ~f, v, jnp.where(u & f, fill_v, 0)).astype(jnp.int32)
 
-    return ActionList(unit=jnp.where(u, slots, -1), action_type=field(c.a_type, NONE),
-                      direction=field(c.a_dir), produce_type=field(c.a_ptype),
+    return ActionList(unit=jnp.where(u, slots, -1), action_type=field(c.a_type, NONE, MOVE),
+                      direction=field(c.a_dir, 0, c.dir2[slots]), produce_type=field(c.a_ptype),
                       target_x=field(c.a_tx), target_y=field(c.a_ty),
                       duration=field(c.a_dur, NONE_DURATION))
 

@@ -61,6 +61,21 @@ def entries(actions, state):
     return out
 
 
+def effective(entries):
+    """What Java's `issue` makes of a list that names a unit twice (Mayari's ranged double
+    step): the later action, at the earlier one's position. The mirror steps the JAX engine with
+    this list (the JAX engine's own handling of a repeated unit is not Java's)."""
+    out, where = [], {}
+    for e in entries:
+        k = (e[0], e[1])
+        if k in where:
+            out[where[k]] = e
+        else:
+            where[k] = len(out)
+            out.append(e)
+    return out
+
+
 @jax.jit
 def _mirror_step(params, state, a0, a1):
     return game.step(params, state, a0, a1)[0]
@@ -128,8 +143,8 @@ def play_mirror(map_path, seat, policy, init, make_me, make_opp, cap=None, prepa
         g.issue(pa0)
         g.issue(pa1)
         g.cycle()
-        a0 = oracle.action_list_from_java(e0, state, n_slots)
-        a1 = oracle.action_list_from_java(e1, state, n_slots)
+        a0 = oracle.action_list_from_java(effective(e0), state, n_slots)
+        a1 = oracle.action_list_from_java(effective(e1), state, n_slots)
         state = _mirror_step(params, state, a0, a1)
         res.cycles += 1
         if res.cycles % check_every == 0:

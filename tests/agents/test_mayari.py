@@ -43,17 +43,23 @@ def _java(name, utt):
 def _resolve(bs, state, java, flagged):
     """Java's direction for each flagged unit (its entry, found by position)."""
     xs, ys = np.asarray(state.x), np.asarray(state.y)
-    by_pos = {(e[0], e[1]): e for e in java}
+    by_pos = {}
+    for e in java:  # a ranged unit may have two entries: tryMoveAway's, moveInDirection's
+        by_pos.setdefault((e[0], e[1]), []).append(e)
     ov = np.asarray(bs.override_dir).copy()
+    ov2 = np.asarray(bs.override_dir2).copy()
     for s in flagged:
-        e = by_pos.get((int(xs[s]), int(ys[s])))
-        if e is not None and e[2] == 1:
-            ov[s] = e[3]
-    return bs.replace(override_dir=jnp.asarray(ov))
+        es = [e for e in by_pos.get((int(xs[s]), int(ys[s])), []) if e[2] == 1]
+        if es:
+            ov[s] = es[0][3]
+        if len(es) > 1:
+            ov2[s] = es[1][3]
+    return bs.replace(override_dir=jnp.asarray(ov), override_dir2=jnp.asarray(ov2))
 
 
 def _clear(bs, state, java):
-    return bs.replace(override_dir=jnp.full_like(bs.override_dir, -1))
+    return bs.replace(override_dir=jnp.full_like(bs.override_dir, -1),
+                      override_dir2=jnp.full_like(bs.override_dir2, -1))
 
 
 def run(map_path, opponent, seat, max_units_exact=None):
