@@ -13,7 +13,8 @@ Random branches: the bot's `bot_state.random` flags the units whose action came 
 branch whose outcome matters. A `prepare(bs, state, java_entries)` hook may set the bot's
 test-only override before the call (e.g. the economy bots' forced draws); a `resolve(bs, state,
 java_entries, flagged)` hook, when given and some unit is flagged, sets the override to Java's
-choice for the flagged units and the bot is run again. The comparison is then of the whole list.
+choice for the flagged units and the bot is run again (until no new unit is flagged). The
+comparison is then of the whole list.
 """
 
 from __future__ import annotations
@@ -124,8 +125,13 @@ def play_mirror(map_path, seat, policy, init, make_me, make_opp, cap=None, prepa
         bs_in = bs if prepare is None else prepare(bs, state, java)
         actions, bs_out = policy(sub, params, state, bs_in, seat)
         flagged = np.nonzero(np.asarray(bs_out.random))[0]
-        if resolve is not None and len(flagged):
-            bs_in = resolve(bs_in, state, java, flagged)
+        seen: set = set()
+        # Java's choice for a flagged unit can change the context of later units (a different
+        # cell locked), so a unit may become flagged only once an earlier one is resolved:
+        # resolve until no new unit is flagged.
+        while resolve is not None and len(set(flagged.tolist()) - seen):
+            seen |= set(flagged.tolist())
+            bs_in = resolve(bs_in, state, java, np.asarray(sorted(seen)))
             actions, bs_out = policy(sub, params, state, bs_in, seat)
             flagged = np.nonzero(np.asarray(bs_out.random))[0]
         mine = entries(actions, state)
