@@ -6,6 +6,8 @@ must return exactly Java's list. Units the port flags as random (`MayariState.ra
 shuffle with at least two valid directions) get Java's direction through the test-only
 `override_dir` and the cycle is re-run, so the rest of the cycle is still compared exactly. A
 game fails if more than 2% of its unit decisions are random.
+
+This file: basesWorkers8x8A, every pairing (CI). `test_mayari_maps.py`: the other maps.
 """
 
 from __future__ import annotations
@@ -21,11 +23,6 @@ from tests.agents.decision_parity import describe, play_mirror
 pytestmark = [pytest.mark.java, pytest.mark.usefixtures("java")]
 
 MAP8 = "maps/8x8/basesWorkers8x8A.xml"
-MAP16 = "maps/16x16/basesWorkers16x16A.xml"
-NOWHERE = "maps/NoWhereToRun9x8.xml"
-BARRACKS16 = "maps/16x16/TwoBasesBarracks16x16.xml"
-DOUBLE24 = "maps/DoubleGame24x24.xml"
-CHAMBERS32 = "maps/chambers32x32.xml"
 OPPONENTS = ("WorkerRush", "LightRush", "HeavyRush", "RangedRush", "RandomBiasedAI", "CoacAI")
 POLICY = jax.jit(mayari.mayari_policy)  # one program for both seats (player traced)
 
@@ -83,37 +80,3 @@ def test_decisions_basesWorkers8x8A(opponent, seat):
     res = run(MAP8, opponent, seat)
     print(opponent, seat, res.cycles, res.decisions, res.random)
 
-
-# CI on 16x16A: three pairings; the rest is `slow`.
-CI_16 = [("WorkerRush", 1), ("LightRush", 0), ("CoacAI", 0)]
-
-
-@pytest.mark.parametrize("opponent,seat", CI_16)
-def test_decisions_basesWorkers16x16A(opponent, seat):
-    run(MAP16, opponent, seat)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("opponent,seat", [(o, s) for o in OPPONENTS for s in (0, 1)
-                                           if (o, s) not in CI_16])
-def test_decisions_basesWorkers16x16A_rest(opponent, seat):
-    run(MAP16, opponent, seat)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("map_path", [NOWHERE, BARRACKS16])
-@pytest.mark.parametrize("seat", [0, 1])
-@pytest.mark.parametrize("opponent", OPPONENTS)
-def test_decisions_other_maps(map_path, opponent, seat):
-    run(map_path, opponent, seat)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("map_path", [DOUBLE24, CHAMBERS32])
-@pytest.mark.parametrize("seat", [0, 1])
-@pytest.mark.parametrize("opponent", OPPONENTS)
-def test_decisions_large_maps(map_path, opponent, seat):
-    """Java's wall-clock budget can run out at cycles with >= 24 units on these maps (the port
-    treats it as never exhausted): mismatches there are counted apart, not failed."""
-    res = run(map_path, opponent, seat, max_units_exact=24)
-    print(map_path, opponent, seat, "mismatches at >= 24 units:", len(res.mismatches))
