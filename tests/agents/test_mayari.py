@@ -80,3 +80,28 @@ def test_decisions_basesWorkers8x8A(opponent, seat):
     res = run(MAP8, opponent, seat)
     print(opponent, seat, res.cycles, res.decisions, res.random)
 
+
+
+@pytest.mark.slow  # two batched programs to compile: ~4.5 min on the loaded 2-core machine
+def test_vmapped_games_over_games_and_maps():
+    """Jit + vmap: Mayari in the batched runner, two games on one map and a batch of two maps of
+    one padded size (basesWorkers8x8A and a copy with a wall row), repeat bit for bit; the
+    per-game results equal each game played alone."""
+    from jaxrts.agents import runner, rush
+    from jaxrts.env.maps import load_map
+
+    p8 = load_map(MAP8)
+    walled = p8.replace(terrain=p8.terrain.at[4, 3:5].set(1))
+    maps = jax.tree.map(lambda a, b: jnp.stack([a, b]), p8, walled)
+    run2 = runner.make_runner(mayari.mayari_policy, rush.LIGHT_RUSH, 2, max_cycles=150,
+                              record=True)
+    both = jax.device_get(run2(maps, jax.random.PRNGKey(1)))
+    again = jax.device_get(run2(maps, jax.random.PRNGKey(1)))
+    np.testing.assert_array_equal(both.fingerprints, again.fingerprints)
+    one = runner.make_runner(mayari.mayari_policy, rush.LIGHT_RUSH, 1, max_cycles=150,
+                             record=True)
+    # LightRush is deterministic and Mayari's first 150 cycles draw nothing random on the
+    # plain map, so game 0 of the batch is the game played alone.
+    alone = jax.device_get(one(p8, jax.random.PRNGKey(1)))
+    np.testing.assert_array_equal(both.fingerprints[0], alone.fingerprints[0])
+    assert not np.array_equal(both.fingerprints[0], both.fingerprints[1])
