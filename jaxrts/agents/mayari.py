@@ -38,7 +38,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxrts.agents import primitives as P
-from jaxrts.agents.pathfinding import astar, reachable
+from jaxrts.agents.pathfinding import astar
 from jaxrts.env import rules
 from jaxrts.env.batching import batch_max
 from jaxrts.env.state import (ATTACK, HARVEST, MOVE, NONE, PRODUCE, RETURN, ActionList,

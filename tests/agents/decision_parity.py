@@ -162,7 +162,8 @@ def play_mirror(map_path, seat, policy, init, make_me, make_opp, cap=None, prepa
 
 def describe(label, res: ParityResult) -> str:
     t, n, java, mine = res.mismatches[0]
-    diff = next((i for i, (a, b) in enumerate(zip(java, mine)) if a != b), min(len(java), len(mine)))
+    diff = next((i for i, (a, b) in enumerate(zip(java, mine)) if a != b),
+                min(len(java), len(mine)))
     return (f"{label}: first mismatch at cycle {t} ({n} units), entry {diff}: "
             f"java={java[diff:diff + 3]} jax={mine[diff:diff + 3]} "
             f"(lengths {len(java)} / {len(mine)})")

@@ -14,16 +14,13 @@ gym-microrts 0.6.0.
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrts.agents import economy, registry, rush
-from jaxrts.env import game
-from jaxrts.env.units import BARRACKS, BASE, HEAVY, LIGHT, RANGED
+from jaxrts.agents import economy, rush
+from jaxrts.env.units import BARRACKS, HEAVY, LIGHT, RANGED
 from tests.agents.decision_parity import (JavaRandom, describe, params_of, play_mirror)
 
 MAP8 = "maps/8x8/basesWorkers8x8A.xml"

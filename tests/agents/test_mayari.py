@@ -1,5 +1,6 @@
-"""Mayari (`jaxrts.agents.mayari`) against the Java bot (`mayariBot.mayari`, lib/bots/mayariBot.jar):
-cycle-by-cycle decision parity on the JAX mirror of Java games (`decision_parity.play_mirror`).
+"""Mayari (`jaxrts.agents.mayari`) against the Java bot (`mayariBot.mayari`,
+lib/bots/mayariBot.jar): cycle-by-cycle decision parity on the JAX mirror of Java games
+(`decision_parity.play_mirror`).
 
 At every cycle the JAX bot, on the mirror of Java's state with its own carried `MayariState`,
 must return exactly Java's list. Units the port flags as random (`MayariState.random`: a
