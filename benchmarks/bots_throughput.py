@@ -20,6 +20,8 @@ after `--java-warmup` untimed ones (JIT warm-up); the Python↔Java calls are in
     python benchmarks/bots_throughput.py --quick          # smoke run
     python benchmarks/bots_throughput.py                  # the run in docs/BENCHMARKS.md
     python benchmarks/bots_throughput.py --coac           # CoacAI vs CoacAI, 1/256/1024 games
+    python benchmarks/bots_throughput.py --bots mayari LightRush --envs 1 256 1024
+                                                          # Mayari's bot loop (issue 26)
 """
 
 from __future__ import annotations
@@ -65,6 +67,20 @@ def jax_run(map_path, bot0, bot1, num_envs, cycles, repeats):
                 wins1=int(out.wins1))
 
 
+def java_bot(name, utt):
+    """The Java bot `name` (the oracle's list, else the registry's Java class built with the
+    game's unit-type table, e.g. Mayari's `mayariBot.mayari`)."""
+    import jpype
+
+    from jaxrts.agents import registry
+    from jaxrts.validation import oracle
+
+    try:
+        return oracle.make_bot(name, utt)
+    except ValueError:
+        return jpype.JClass(registry.get_bot(name).java_class)(utt)
+
+
 def java_run(map_path, bot0, bot1, cycles, warmup, cap):
     from jaxrts.validation import oracle
     from jaxrts.validation.java import start_jvm
@@ -73,7 +89,7 @@ def java_run(map_path, bot0, bot1, cycles, warmup, cap):
     J = oracle.java_classes()
     oracle.silence_java_output()
     g = oracle.JavaGame(map_path)
-    b0, b1 = oracle.make_bot(bot0, g.utt), oracle.make_bot(bot1, g.utt)
+    b0, b1 = java_bot(bot0, g.utt), java_bot(bot1, g.utt)
     gs = g.gs
     games = wins0 = 0
 
@@ -90,7 +106,7 @@ def java_run(map_path, bot0, bot1, cycles, warmup, cap):
                 wins0 += int(gs.winner()) == 0
                 g.reset()
                 gs = g.gs
-                b0, b1 = oracle.make_bot(bot0, g.utt), oracle.make_bot(bot1, g.utt)
+                b0, b1 = java_bot(bot0, g.utt), java_bot(bot1, g.utt)
 
     run(warmup)
     games = wins0 = 0

@@ -42,10 +42,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--compile-first", choices=("stop", "off"), default="off",
+                    help="which program compiles first (compile times depend on the machine's load)")
     args = ap.parse_args(argv)
     key = jax.random.PRNGKey(0)
     programs = {}
-    for mode in ("stop", "off"):
+    order = ("stop", "off") if args.compile_first == "stop" else ("off", "stop")
+    for mode in order:
         trainer = ppo.make_trainer(README_JOB.replace(on_nonfinite=mode))
         runner = jax.jit(trainer.init)(key)
         t0 = time.perf_counter()

@@ -7,7 +7,9 @@ Every entry is a `Bot`: its policy `policy(key, params, state, bot_state, player
 deterministic (move-for-move with Java), and, for the deterministic abstraction-layer bots, its
 `rush.BotSpec` (so the runner can give each game of a batch its own bot in one program). The
 PO* bots are aliases: under full observability their extra branch never runs (spec §3.8).
-The randomised bots come from `random_bots.RANDOM_BOTS` when that module is present.
+The randomised bots come from `random_bots.RANDOM_BOTS` when that module is present;
+SimpleEconomyRush and EconomyRush (`economy.py`, Java's names: gym-microrts has none for them)
+are deterministic until their `nextInt(3)` and keep their own memory (`EconState`).
 """
 
 from __future__ import annotations
@@ -87,6 +89,22 @@ COAC = Bot(name="CoacAI", policy=_coac.policy, init_bot_state=_coac.init_bot_sta
 for _name in ("CoacAI", "coacAI", "ai.coac.CoacAI"):
     BOTS[_name] = Bot(name=_name, policy=COAC.policy, init_bot_state=COAC.init_bot_state,
                       java_class=COAC.java_class, deterministic=False)
+
+# The bots with a memory of their own (`policy.init_bot_state`) and a random branch.
+from jaxrts.agents import economy  # noqa: E402
+
+for _name, _policy in (("SimpleEconomyRush", economy.simple_economy_rush),
+                       ("EconomyRush", economy.economy_rush)):
+    BOTS[_name] = Bot(name=_name, policy=_policy, init_bot_state=_policy.init_bot_state,
+                      java_class=_A + _name, deterministic=False)
+
+from jaxrts.agents import mayari as _mayari  # noqa: E402
+
+# gym-microrts' `microrts_ai.mayari` and the jar's class `mayariBot.mayari`.
+for _name in ("mayari", "mayariBot.mayari"):
+    BOTS[_name] = Bot(name=_name, policy=_mayari.mayari_policy,
+                      init_bot_state=_mayari.init_mayari_state,
+                      java_class="mayariBot.mayari", deterministic=False)
 
 _LOWER = {k.lower(): k for k in BOTS}
 

@@ -112,10 +112,18 @@ class GamesResult(NamedTuple):
     fingerprints: jnp.ndarray | None
 
 
+def _init_of(bot):
+    """The bot's memory initialiser: a policy's own `init_bot_state` attribute (bots with a
+    memory other than the abstraction layer's table, e.g. `economy.economy_rush`), else the
+    table's."""
+    return getattr(bot, "init_bot_state", init_bot_state)
+
+
 def _as_policy(bot):
     """`(policy(spec, key, params, state, bs, player), spec or None, init_bot_state)`. A bot
     with a memory of its own (a `registry.Bot` without a spec, e.g. CoacAI) brings its
-    `init_bot_state`; a plain callable gets the abstraction table's (which it may ignore)."""
+    `init_bot_state`; a plain callable its own `init_bot_state` attribute if it has one
+    (`_init_of`), else the abstraction table's (which it may ignore)."""
     if isinstance(bot, BotSpec):
         return (lambda spec, *a: scripted_policy(spec, *a)), bot, init_bot_state
     if hasattr(bot, "policy") and hasattr(bot, "init_bot_state"):
@@ -123,7 +131,7 @@ def _as_policy(bot):
             return _as_policy(bot.spec)
         return (lambda spec, *a: bot.policy(*a)), None, bot.init_bot_state
     if callable(bot):
-        return (lambda spec, *a: bot(*a)), None, init_bot_state
+        return (lambda spec, *a: bot(*a)), None, _init_of(bot)
     raise TypeError(f"a bot must be a rush.BotSpec or a policy callable (or a registry.Bot), "
                     f"got {type(bot)!r}")
 

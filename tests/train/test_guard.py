@@ -184,3 +184,23 @@ def test_map_without_units_and_uneven_timesteps(tmp_path, capsys):
     [rec] = doc["derived"]["maps"]
     assert rec["map"] == cfg.map and Path(rec["path"]).is_file()
     assert rec["sha256"] == hashlib.sha256(Path(rec["path"]).read_bytes()).hexdigest()
+
+
+def test_a_diverged_seed_freezes_while_the_other_seeds_go_on():
+    """Under the seeds' vmap each seed carries its own guard: a seed whose parameters are
+    non-finite is frozen at its state (the update counter does not move) while the other trains."""
+    from jaxrts.train import ppo  # noqa: PLC0415
+
+    trainer = ppo.make_trainer(DIVERGE.replace(learning_rate=1e-3), bots=BOTS)
+    runners = jax.lax.map(trainer.init, jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)]))
+    leaves, treedef = jax.tree.flatten(runners.params)
+    leaves[0] = leaves[0].at[0].set(jnp.nan)  # seed 0's first parameter leaf
+    runners = runners.replace(params=jax.tree.unflatten(treedef, leaves))
+    chunk = jax.jit(jax.vmap(lambda r: trainer.update_chunk(r, 2)))
+    out, _ = chunk(runners)
+    assert np.asarray(out.update).tolist() == [0, 2]
+    assert np.asarray(out.guard.diverged_at).tolist() == [1, 0]
+    assert guard_lib.CHECKED[int(out.guard.term[0])] == "loss"
+    for a, b in zip(_leaves(jax.tree.map(lambda x: x[0], runners)), _leaves(jax.tree.map(lambda x: x[0], out))):
+        np.testing.assert_array_equal(a, b)
+    assert not ck.nonfinite_leaves(jax.tree.map(lambda x: x[1], out.params))
