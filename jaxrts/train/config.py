@@ -3,10 +3,10 @@
 `TrainConfig` holds every knob of a PPO run. Its defaults are the thesis's baseline — Table 9.1
 (PPO hyperparameters, entropy 0.01→0.001 and learning rate 2.5e-4→0 linearly annealed, T=512,
 2 epochs × 3 minibatches) and Table 10.1 (basesWorkers16x16A with its 4,000-cycle cap, 24 bot
-envs, alternating seats) — except the opponent mix: the thesis mix (9 CoacAI, 9 Mayari,
-2 RandomBiasedAI, 2 WorkerRush, 2 LightRush) is the named preset `"thesis"`, which fails
-validation until CoacAI and Mayari are ported; the default `"stand-in"` preset replaces their 18
-envs with the strongest ported rushes (see `OPPONENT_PRESETS`).
+envs, alternating seats), the opponent mix included: the default preset `"thesis"` is 9 CoacAI,
+9 Mayari, 2 RandomBiasedAI, 2 WorkerRush and 2 LightRush envs (`jaxrts.agents.coac`, `.mayari`);
+the `"stand-in"` preset, the default before those two were ported, replaces their 18 envs with
+rush bots (see `OPPONENT_PRESETS`).
 
 Every mechanism of the thesis's Table 9.2 is a field that is off by default, named as the thesis's
 CLI flag (`--autoregressive`, `--hierarchical-mask`, `--pae-keep`, `--prioritized-sampling` (MCW),
@@ -132,7 +132,7 @@ class ConfigError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-    """A PPO run. Defaults: thesis Table 9.1 (PPO) and Table 10.1 (setup), stand-in opponent mix.
+    """A PPO run. Defaults: thesis Table 9.1 (PPO) and Table 10.1 (setup, the thesis opponent mix).
 
     Field names are the thesis's CLI flags with `-` → `_` (tyro turns them back into flags)."""
 
@@ -155,7 +155,7 @@ class TrainConfig:
     """Weights of the 9 raw reward components; None = the env's defaults (Table 7.4)."""
 
     # --- opponents (Table 10.1; section 9.4) ----------------------------------------------------
-    opponents: str = "stand-in"
+    opponents: str = "thesis"
     """Bot groups: a preset name (`stand-in`, `thesis`) or `bot:count,bot:count,...`."""
     num_selfplay_envs: int = 0
     """Learner envs in self-play pairs (the learner plays both seats of one game; even)."""
@@ -344,8 +344,7 @@ class TrainConfig:
 
 
 def thesis_config(**changes) -> TrainConfig:
-    """Table 9.1 + Table 10.1 exactly, the thesis opponent mix included (fails validation until
-    CoacAI and Mayari are ported)."""
+    """Table 9.1 + Table 10.1 exactly, the thesis opponent mix included (the default config)."""
     return TrainConfig(opponents="thesis", **changes)
 
 

@@ -12,6 +12,8 @@ from jaxrts.train.config import ConfigError, TrainConfig
 
 # The bots the stand-in mix needs, as a stand-in for the registry where a test fixes the set.
 STAND_IN = frozenset(n for n, _ in C.OPPONENT_PRESETS["stand-in"]) | {"passiveAI"}
+# The bots of every preset: what the registry provides since CoacAI and Mayari were ported.
+PORTED = STAND_IN | {"coacAI", "mayari"}
 
 
 def test_table_9_1_and_10_1_defaults():
@@ -44,7 +46,9 @@ def test_table_9_2_mechanisms_are_off_by_default():
 
 
 def test_default_validates_and_groups():
-    c = C.validate(TrainConfig(), ported=STAND_IN)
+    c = C.validate(TrainConfig(), ported=PORTED)
+    assert c.opponents == "thesis" and c == C.thesis_config()
+    assert C.opponent_mix(C.TrainConfig(opponents="stand-in").opponents) == C.OPPONENT_PRESETS["stand-in"]
     groups = C.opponent_groups(c)
     assert sum(g.num_envs for g in groups) == 24
     assert all(g.kind == "bot" and g.seat == "alternate" for g in groups)
@@ -73,7 +77,7 @@ def test_thesis_mix_fails_naming_coacai_and_mayari():
     (dict(opponents="workerRushAI:-3"), ["count", "positive"]),
     (dict(opponents="workerRushAI"), ["bot:count"]),
     (dict(opponents="naiveMCTSAI:24"), ["naiveMCTSAI", "not ported"]),
-    (dict(eval_bots=("lightRush", "coacAI")), ["eval_bots", "coacAI"]),
+    (dict(eval_bots=("lightRush", "naiveMCTSAI")), ["eval_bots", "naiveMCTSAI"]),
     (dict(learning_rate=-1e-4), ["learning_rate", "-0.0001"]),
     (dict(ent_coef_end=-0.1), ["ent_coef_end"]),
     (dict(vf_coef=float("nan")), ["vf_coef"]),
@@ -98,7 +102,7 @@ def test_thesis_mix_fails_naming_coacai_and_mayari():
 ])
 def test_contradictions_fail_naming_fields(changes, words):
     with pytest.raises(ConfigError) as err:
-        C.validate(TrainConfig(**changes), ported=STAND_IN)
+        C.validate(TrainConfig(**changes), ported=PORTED)
     for word in words:
         assert word in str(err.value), (word, str(err.value))
 
@@ -107,11 +111,12 @@ def test_non_gridnet_on_8x8_and_aliases():
     c = TrainConfig(map="maps/8x8/basesWorkers8x8A.xml", architecture="uecd",
                     opponents="WorkerRush:2,passiveAI:1,LightRush:1", num_steps=8, num_minibatches=4,
                     total_timesteps=64, eval_bots=("PassiveAI",))
-    C.validate(c, ported=STAND_IN)
+    C.validate(c, ported=PORTED)
     assert C.opponent_mix(c.opponents) == (("workerRushAI", 2), ("passiveAI", 1), ("lightRushAI", 1))
     assert C.eval_bots(c) == ("passiveAI",)
-    assert C.eval_bots(TrainConfig()) == ("workerRushAI", "rangedRushAI", "lightRushAI", "heavyRushAI",
-                                          "randomBiasedAI")
+    assert C.eval_bots(TrainConfig()) == ("coacAI", "mayari", "randomBiasedAI", "workerRushAI", "lightRushAI")
+    assert C.eval_bots(TrainConfig(opponents="stand-in")) == ("workerRushAI", "rangedRushAI", "lightRushAI",
+                                                              "heavyRushAI", "randomBiasedAI")
 
 
 def test_missing_registry_is_a_clear_error():
@@ -163,7 +168,7 @@ def test_cli_overrides_every_kind_of_field():
                      "--no-alternate-players", "--phase-steps", "100", "200", "--phase-ent-coef", "0.01",
                      "0.001", "--opponents", "workerRushAI:3", "--num-steps", "16", "--num-minibatches", "4",
                      "--reward-schedule", "linear", "--max-steps", "500", "--total-timesteps", "4800"],
-                    ported=STAND_IN)
+                    ported=PORTED)
     assert c == TrainConfig(learning_rate=1e-4, pae_keep=0.95, prioritized_sampling=True,
                             alternate_players=False, phase_steps=(100, 200), phase_ent_coef=(0.01, 0.001),
                             opponents="workerRushAI:3", num_steps=16, num_minibatches=4,
@@ -172,7 +177,7 @@ def test_cli_overrides_every_kind_of_field():
     for f in dataclasses.fields(TrainConfig):
         assert f.name  # names map one-to-one onto --kebab-case flags (tyro's default)
     with pytest.raises(ConfigError, match="num_minibatches"):
-        C.parse_cli(["--num-minibatches", "7"], ported=STAND_IN)
+        C.parse_cli(["--num-minibatches", "7"], ported=PORTED)
 
 
 def test_real_registry_provides_the_stand_in_mix():
