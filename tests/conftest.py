@@ -99,9 +99,19 @@ def java():
 # fresh compilation cache, 2026-12-15, after `_release_module_programs`): with `--dist loadfile`
 # pytest-xdist hands whole files to its processes in collection order, so starting with the
 # long ones keeps both processes busy to the end instead of leaving one long file running
-# alone. Files not listed keep their order after these.
+# alone. Files not listed keep their order after these. The files of 2026-12-21 (marked ~) are
+# placed by their times alone on a loaded machine, divided by about 3: estimates until the next
+# full run on a quiet one.
 _COSTLIEST_FIRST = (
     "tests/agents/test_bot_parity.py",  # 265 s
+    "tests/train/test_learning_heads.py",  # ~200 s (one 40k-step training, 40 evaluation games)
+    "tests/agents/test_mayari_maps.py",  # ~180 s (three 16x16A Java games + one compile)
+    "tests/test_packaging.py",  # ~150 s (a wheel, a fresh venv, one compile outside the repo)
+    "tests/train/test_guard.py",  # ~150 s
+    "tests/train/test_value_heads.py",  # ~120 s
+    "tests/agents/test_coac.py",  # ~100 s
+    "tests/train/test_seeds_finetune.py",  # ~100 s
+    "tests/agents/test_mayari.py",  # ~100 s
     "tests/train/test_policy.py",  # 174 s
     "tests/train/test_learning.py",  # 170 s
     "tests/env/test_masks.py",  # 133 s
@@ -116,6 +126,9 @@ _COSTLIEST_FIRST = (
     "tests/tournament/test_bot_tournament.py",  # 66 s
     "tests/tournament/test_runner.py",  # 63 s
     "tests/train/test_trainer.py",  # 55 s
+    "tests/train/test_frame_stack.py",  # ~80 s
+    "tests/train/test_aux.py",  # ~70 s
+    "tests/agents/test_economy.py",  # ~60 s
 )
 
 
