@@ -201,6 +201,7 @@ def test_a_diverged_seed_freezes_while_the_other_seeds_go_on():
     assert np.asarray(out.update).tolist() == [0, 2]
     assert np.asarray(out.guard.diverged_at).tolist() == [1, 0]
     assert guard_lib.CHECKED[int(out.guard.term[0])] == "loss"
-    for a, b in zip(_leaves(jax.tree.map(lambda x: x[0], runners)), _leaves(jax.tree.map(lambda x: x[0], out))):
+    frozen = lambda r: jax.tree.map(lambda x: x[0], (r.params, r.opt_state, r.env_states, r.key, r.update))  # noqa: E731
+    for a, b in zip(_leaves(frozen(runners)), _leaves(frozen(out))):
         np.testing.assert_array_equal(a, b)
     assert not ck.nonfinite_leaves(jax.tree.map(lambda x: x[1], out.params))
